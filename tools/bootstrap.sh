@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Set up everything hopper needs, idempotently: .venv with the pinned wheels, then colcon build.
+# Each step is skipped when its inputs (requirements.lock, the sources under src/) are unchanged.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+log() { printf '[bootstrap] %s\n' "$*" >&2; }
+
+python="${HOPPER_PYTHON:-python3}"
+if [ ! -x .venv/bin/python ]; then
+  log "creating .venv with $($python --version 2>&1)"
+  "$python" -m venv .venv
+fi
+
+req_hash="$(sha256sum requirements.lock | cut -d' ' -f1)"
+if [ "$(cat .venv/.hopper-requirements 2>/dev/null)" != "$req_hash" ]; then
+  log "installing pinned packages (requirements.lock)"
+  mkdir -p log
+  .venv/bin/python -m pip install --disable-pip-version-check -r requirements.lock \
+    >log/pip-install.txt 2>&1 || { grep -E '^ERROR' log/pip-install.txt >&2 || tail -n 20 log/pip-install.txt >&2
+      log "pip install failed (full log: log/pip-install.txt)"; exit 1; }
+  echo "$req_hash" > .venv/.hopper-requirements
+fi
+
+# Hash of every file under src/ (names and contents) decides whether colcon must run again.
+src_hash="$(find src -type f -not -name '*.pyc' -not -path '*/__pycache__/*' -print0 | sort -z \
+  | xargs -0 sha256sum | sha256sum | cut -d' ' -f1)"
+if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
+  log "colcon build"
+  mkdir -p log
+  # shellcheck disable=SC1091
+  ( source .venv/bin/activate
+    export AMENT_PREFIX_PATH="$root/.venv" CMAKE_PREFIX_PATH="$root/.venv"
+    colcon --log-base log build --base-paths src --build-base build --install-base install \
+      --event-handlers console_cohesion- status- summary+ \
+      --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$root/.venv/bin/python" \
+      >log/colcon-build.txt 2>&1 ) || { mkdir -p log; tail -n 40 log/colcon-build.txt >&2;
+        log "colcon build failed (full log: log/colcon-build.txt)"; exit 1; }
+  echo "$src_hash" > install/.hopper-src
+fi

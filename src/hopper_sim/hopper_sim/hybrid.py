@@ -1,0 +1,587 @@
+"""Exact event-driven integration of the hopper's piecewise-affine hybrid dynamics.
+
+With the commanded torque an affine function of the state (a held command, or the paper's laws:
+``taubar (1 - omega/omega_hat)`` in stance, PD in flight), every ingredient of the model is affine
+inside a *mode*: contact phase, the direction (or sticking) of each dry friction, the nut against
+its end stop or not, and which piece of the eq. 3 torque limit is active. In a mode the augmented
+state ``y = [z, zdot, p, pdot, 1, u]`` (``u`` a held torque command) obeys ``ydot = A y``, so
+``y(t) = expm(A t) y(0)`` exactly. Mode boundaries are zero crossings of affine guards ``G y``;
+they are bracketed on the step grid (with a check for grazing between grid points), located by
+Brent's method on the exact solution, and the reset maps of :mod:`hopper_sim.model` are applied
+there. The energy ledger integrates the power terms exactly over each piece (Van Loan's method).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from scipy.linalg import expm
+from scipy.optimize import brentq
+
+from hopper_sim import model
+from hopper_sim.model import ModelError, Phase, State
+from hopper_sim.params import HopperParams
+
+# Indices into the augmented state.
+Z, ZD, P, PD, ONE, U = range(6)
+NY = 6
+STOP = 2  # p-coordinate mode: nut held at its end stop
+STUCK = 0
+EVENT_TOL_T = 1e-13  # s, Brent's tolerance on event times
+_NEAR_ZERO = 1e-12  # guard units; below this a guard is at its zero
+_NEAR_T = 1e-10  # s; a guard this close in time to its zero is at its zero
+_ZENO_LIMIT = 200  # events at one instant before we call it a model failure
+
+
+def _e(i: int) -> np.ndarray:
+    v = np.zeros(NY)
+    v[i] = 1.0
+    return v
+
+
+class TorqueLaw(NamedTuple):
+    """Commanded torque ``tau = law[phase] @ y`` as 6-vectors over ``[z, zd, p, pd, 1, u]``."""
+
+    flight: tuple[float, ...]
+    stance: tuple[float, ...]
+
+    @classmethod
+    def held(cls) -> TorqueLaw:
+        """Zero-order hold: the torque is the held input ``u``."""
+        v = tuple(_e(U))
+        return cls(v, v)
+
+    @classmethod
+    def paper(cls, params: HopperParams, taubar: float, kp: float, kd: float,
+              p_ref: float = 0.0) -> TorqueLaw:
+        """Stance ``taubar (1 - omega/omega_hat)``; flight PD ``-kp (p - p_ref) - kd pdot``."""
+        stance = np.zeros(NY)
+        stance[ONE] = taubar
+        stance[PD] = -taubar / (params.omega_hat * params.r)
+        flight = np.zeros(NY)
+        flight[P] = -kp
+        flight[PD] = -kd
+        flight[ONE] = kp * p_ref
+        return cls(tuple(flight), tuple(stance))
+
+    def vector(self, phase: Phase) -> np.ndarray:
+        return np.asarray(self.stance if phase == Phase.STANCE else self.flight)
+
+
+@dataclass
+class Ledger:
+    """Energy flows [J] since the last reset; ``balance`` is zero up to rounding."""
+
+    motor_work: float = 0.0        # integral of tau * omega (motor shaft)
+    screw_loss: float = 0.0        # (1 - eta) * motor work (negative while back-driven)
+    damping_loss: float = 0.0      # integral of c * (spring rate)^2
+    friction_loss: float = 0.0     # dry friction on z and p
+    touchdown_loss: float = 0.0    # toe kinetic energy at touchdown
+    liftoff_loss: float = 0.0      # momentum sharing with the toe at liftoff
+    stop_loss: float = 0.0         # nut hitting its end stop
+    initial_energy: float = 0.0
+
+    def losses(self) -> float:
+        return (self.screw_loss + self.damping_loss + self.friction_loss + self.touchdown_loss
+                + self.liftoff_loss + self.stop_loss)
+
+    def balance(self, energy_now: float) -> float:
+        """E(now) - E(0) - (motor work - losses) [J]."""
+        return energy_now - self.initial_energy - (self.motor_work - self.losses())
+
+
+class Event(NamedTuple):
+    t: float
+    kind: str        # touchdown, liftoff, apex, bottom, stick_z, slip_z, stick_p, slip_p, stop, ...
+    before: State
+    after: State
+
+
+@dataclass
+class _Mode:
+    key: tuple
+    A: np.ndarray
+    guards: np.ndarray            # (n, 6)
+    guard_kinds: tuple[str, ...]
+    torque: np.ndarray            # applied torque piece, tau = torque @ y
+    hold_z: np.ndarray | None     # required holding force on z (stuck), as a row
+    hold_p: np.ndarray | None
+    q_motor: np.ndarray
+    q_damp: np.ndarray
+    phi_cache: dict = field(default_factory=dict)
+    series: np.ndarray | None = None        # stacked A^k / k!, k = 0..K
+    guard_series: np.ndarray | None = None  # stacked G A^k / k!
+    order: int = 0
+
+
+class HybridSimulator:
+    """Exact simulator of the hopper; advance it with :meth:`advance`.
+
+    Parameters
+    ----------
+    params : HopperParams
+    law : TorqueLaw
+        Commanded torque as an affine function of the state; the motor limits of eq. 3 are
+        applied on top, continuously in time.
+    """
+
+    def __init__(self, params: HopperParams, law: TorqueLaw | None = None) -> None:
+        self.params = params
+        self.law = law if law is not None else TorqueLaw.held()
+        self._modes: dict[tuple, _Mode] = {}
+        th, wh, r = params.tau_hat, params.omega_hat, params.r
+        slope = _e(PD) * (-th / (wh * r))
+        self._limit_pieces = {
+            "hi_flat": th * _e(ONE), "hi_slope": th * _e(ONE) + slope,
+            "lo_flat": -th * _e(ONE), "lo_slope": -th * _e(ONE) + slope,
+        }
+        self.t = 0.0
+        self.y = np.zeros(NY)
+        self.phase = Phase.FLIGHT
+        self.events: list[Event] = []
+        self.ledger = Ledger()
+        self.hops = 0
+        self.stance_motor_work = 0.0  # J, motor work accumulated during stance phases
+        self._mode: _Mode | None = None
+
+    # -- set-up ---------------------------------------------------------------------------------
+    def reset(self, x: State, phase: Phase | None = None, t: float = 0.0) -> None:
+        """Start at state ``x``; the phase defaults to flight above l0, stance at or below."""
+        p = self.params
+        if not all(math.isfinite(v) for v in x):
+            raise ModelError(f"initial state {x} is not finite")
+        if phase is None:
+            phase = Phase.FLIGHT if x.z > p.l0 else Phase.STANCE
+        if phase == Phase.FLIGHT and x.z < p.l0:
+            raise ModelError(f"z = {x.z} m in flight is below the leg length l0 = {p.l0} m")
+        if phase == Phase.STANCE and x.z > p.l0:
+            raise ModelError(f"z = {x.z} m in stance is above the leg length l0 = {p.l0} m")
+        if x.p < p.p_min:
+            raise ModelError(f"p = {x.p} m is below the nut's end stop p_min = {p.p_min} m")
+        self.t = t
+        self.y = np.array([x.z, x.zdot, x.p, x.pdot, 1.0, self.y[U]])
+        self.phase = phase
+        self.events = []
+        self.hops = 0
+        self.stance_motor_work = 0.0
+        self.ledger = Ledger(initial_energy=self.energy())
+        self._mode = self._select_mode()
+
+    def set_input(self, u: float) -> None:
+        """Hold the torque command ``u`` [Nm] (used by :meth:`TorqueLaw.held`)."""
+        if not math.isfinite(u):
+            raise ModelError(f"torque command {u} is not finite")
+        self.y[U] = u
+        self._mode = self._select_mode()
+
+    # -- observation ----------------------------------------------------------------------------
+    @property
+    def state(self) -> State:
+        return State.from_array(self.y[:4])
+
+    def energy(self) -> float:
+        return model.total_energy(self.state, self.phase, self.params)
+
+    def applied_torque(self) -> float:
+        assert self._mode is not None
+        return float(self._mode.torque @ self.y)
+
+    def commanded_torque(self) -> float:
+        return float(self.law.vector(self.phase) @ self.y)
+
+    @property
+    def mode_key(self) -> tuple:
+        assert self._mode is not None
+        return self._mode.key
+
+    # -- modes ----------------------------------------------------------------------------------
+    def _mode_for(self, phase: Phase, cz: int, cp: int, piece: str) -> _Mode:
+        key = (phase, cz, cp, piece)
+        mode = self._modes.get(key)
+        if mode is None:
+            mode = self._build_mode(*key)
+            self._modes[key] = mode
+        return mode
+
+    def _piece_vector(self, phase: Phase, piece: str) -> np.ndarray:
+        if piece == "law":
+            return self.law.vector(phase)
+        return self._limit_pieces[piece]
+
+    def _build_mode(self, phase: Phase, cz: int, cp: int, piece: str) -> _Mode:
+        prm = self.params
+        tau = self._piece_vector(phase, piece)
+        fz_mag, fp_mag = model.friction_magnitudes(phase, prm)
+        k, c, g = prm.k, prm.c, prm.g
+        if phase == Phase.STANCE:
+            f_s = k * prm.s0 * _e(ONE) - k * _e(Z) + k * _e(P) + c * (_e(PD) - _e(ZD))
+            h_z = -prm.m_bn * g * _e(ONE) + f_s
+            damp_rate = _e(PD) - _e(ZD)
+        else:
+            f_s = k * (prm.s0 - prm.l0) * _e(ONE) + k * _e(P) + c * _e(PD)
+            h_z = -prm.m_bnt * g * _e(ONE)
+            damp_rate = _e(PD)
+        h_p = prm.m_n * g * _e(ONE) + prm.eta / prm.r * tau - f_s
+        if cz in (1, -1):
+            h_z = h_z - fz_mag * cz * _e(ONE)
+        if cp in (1, -1):
+            h_p = h_p - fp_mag * cp * _e(ONE)
+        H = np.vstack([h_z, h_p])
+        M = model.mass_matrix(phase, prm)
+        free = [i for i, s in enumerate((cz, cp)) if s in (1, -1)]
+        held = [i for i in (0, 1) if i not in free]
+        acc = np.zeros((2, NY))
+        if free:
+            acc[free] = np.linalg.solve(M[np.ix_(free, free)], H[free])
+        hold = H - M @ acc  # force the stuck coordinates' friction / stop must supply
+        A = np.zeros((NY, NY))
+        if 0 in free:
+            A[Z, ZD] = 1.0
+        if 1 in free:
+            A[P, PD] = 1.0
+        A[ZD] = acc[0]
+        A[PD] = acc[1]
+        guards = [_e(Z) - prm.l0 * _e(ONE)]
+        kinds = ["contact"]
+        if cz in (1, -1):  # always: apex and bottom are events even without friction
+            guards.append(_e(ZD)); kinds.append("vel_z")
+        if cz == STUCK:
+            guards += [hold[0] - fz_mag * _e(ONE), hold[0] + fz_mag * _e(ONE)]
+            kinds += ["slip_z", "slip_z"]
+        if cp in (1, -1):
+            guards.append(_e(P) - prm.p_min * _e(ONE)); kinds.append("stop")
+            if fp_mag > 0:
+                guards.append(_e(PD)); kinds.append("vel_p")
+        if cp == STUCK:
+            guards += [hold[1] - fp_mag * _e(ONE), hold[1] + fp_mag * _e(ONE)]
+            kinds += ["slip_p", "slip_p"]
+        if cp == STOP:
+            guards.append(hold[1]); kinds.append("release")
+        for other in ("law", *self._limit_pieces):
+            if other != piece:
+                diff = tau - self._piece_vector(phase, other)
+                if np.any(diff):
+                    guards.append(diff); kinds.append("torque")
+        q_motor = np.outer(tau, _e(PD)) / prm.r
+        q_motor = 0.5 * (q_motor + q_motor.T)
+        q_damp = c * np.outer(damp_rate, damp_rate)
+        return _Mode((phase, cz, cp, piece), A, np.array(guards), tuple(kinds), tau,
+                     hold[0] if 0 in held else None, hold[1] if 1 in held else None,
+                     q_motor, q_damp)
+
+    def _applied_piece(self, phase: Phase, y: np.ndarray) -> list[str]:
+        """Pieces of clip(law, lo, hi) that give the applied torque at ``y`` (ties: several)."""
+        vals = {name: float(vec @ y) for name, vec in self._limit_pieces.items()}
+        law = float(self.law.vector(phase) @ y)
+        hi = min(vals["hi_flat"], vals["hi_slope"])
+        lo = max(vals["lo_flat"], vals["lo_slope"])
+        applied = min(max(law, lo), hi)
+        tol = 1e-12 * max(1.0, abs(applied))
+        names = ["law"] if abs(law - applied) <= tol else []
+        for name in ("hi_flat", "hi_slope", "lo_flat", "lo_slope"):
+            if abs(vals[name] - applied) <= tol and (
+                    (name.startswith("hi") and abs(hi - applied) <= tol)
+                    or (name.startswith("lo") and abs(lo - applied) <= tol)):
+                names.append(name)
+        return names
+
+    def _select_mode(self) -> _Mode:
+        """The mode that is consistent at the current state (ties resolved by looking ahead)."""
+        y, phase, prm = self.y, self.phase, self.params
+        fz_mag, fp_mag = model.friction_magnitudes(phase, prm)
+        vtol = 1e-12
+        if fz_mag == 0:
+            cz_opts = [1]
+        elif abs(y[ZD]) > vtol:
+            cz_opts = [int(np.sign(y[ZD]))]
+        else:
+            cz_opts = [STUCK, 1, -1]
+        at_stop = abs(y[P] - prm.p_min) <= 1e-12 and y[PD] <= vtol
+        if at_stop:
+            cp_opts = [STOP, 1]
+        elif fp_mag == 0:
+            cp_opts = [1]
+        elif abs(y[PD]) > vtol:
+            cp_opts = [int(np.sign(y[PD]))]
+        else:
+            cp_opts = [STUCK, 1, -1]
+        pieces = self._applied_piece(phase, y)
+        first = None
+        for cz in cz_opts:
+            for cp in cp_opts:
+                for piece in pieces:
+                    mode = self._mode_for(phase, cz, cp, piece)
+                    if first is None:
+                        first = mode
+                    if self._consistent(mode, y, fz_mag, fp_mag):
+                        return mode
+        assert first is not None
+        return first
+
+    def _consistent(self, mode: _Mode, y: np.ndarray, fz_mag: float, fp_mag: float) -> bool:
+        phase, cz, cp, piece = mode.key
+        ydot = mode.A @ y
+        tol = 1e-9
+        if cz == STUCK:
+            assert mode.hold_z is not None
+            if abs(mode.hold_z @ y) > fz_mag + tol:
+                return False
+        elif fz_mag > 0 and abs(y[ZD]) <= 1e-12 and ydot[ZD] * cz <= 0:
+            return False
+        if cp == STOP:
+            assert mode.hold_p is not None
+            if mode.hold_p @ y > tol:  # the stop can only push the nut towards +p
+                return False
+        elif cp == STUCK:
+            assert mode.hold_p is not None
+            if abs(mode.hold_p @ y) > fp_mag + tol:
+                return False
+        elif abs(y[PD]) <= 1e-12 and (fp_mag > 0 or abs(y[P] - self.params.p_min) <= 1e-12):
+            if ydot[PD] * cp <= 0:
+                return False
+        # the torque piece must stay the applied one a moment later
+        ahead = y + 1e-6 * ydot
+        return piece in self._applied_piece(phase, ahead) or len(self._applied_piece(phase, y)) == 1
+
+    # -- propagation ----------------------------------------------------------------------------
+    def _step_data(self, mode: _Mode, h: float) -> tuple[np.ndarray, np.ndarray, int]:
+        """Cached per (mode, h): one stacked matrix giving y(h), guards and their rates at both
+        ends from a single product, and the Van Loan matrices of the two power integrals."""
+        hit = mode.phi_cache.get(h)
+        if hit is not None:
+            return hit
+        phi = expm(mode.A * h)
+        G = mode.guards
+        big = np.vstack([phi, G, G @ phi, G @ mode.A, G @ mode.A @ phi])
+        w = []
+        for q in (mode.q_motor, mode.q_damp):
+            blk = np.zeros((2 * NY, 2 * NY))
+            blk[:NY, :NY] = -mode.A.T
+            blk[:NY, NY:] = q
+            blk[NY:, NY:] = mode.A
+            e = expm(blk * h)
+            w.append(e[NY:, NY:].T @ e[:NY, NY:])
+        data = (big, np.vstack(w), len(G))
+        if len(mode.phi_cache) < 16:
+            mode.phi_cache[h] = data
+        return data
+
+    def _prepare_series(self, mode: _Mode) -> None:
+        """Stack A^k / k! up to the order where the series is exact to rounding on max_step."""
+        terms = [np.eye(NY)]
+        for k in range(1, 120):
+            terms.append(mode.A @ terms[-1] / k)
+            if np.abs(terms[-1]).sum(axis=1).max() * self.max_step ** k < 1e-18:
+                break
+        else:
+            raise ModelError(f"mode {mode.key} is too stiff for a {self.max_step} s step")
+        mode.series = np.vstack(terms)
+        mode.guard_series = np.vstack([mode.guards @ t for t in terms])
+        mode.order = len(terms)
+
+    def _taylor(self, mode: _Mode, y0: np.ndarray, t_max: float) -> np.ndarray:
+        """Rows V[k] = A^k y0 / k!, so that y(t) = sum_k t^k V[k] on [0, t_max]."""
+        if mode.series is None:
+            self._prepare_series(mode)
+        assert mode.series is not None
+        return (mode.series @ y0).reshape(mode.order, NY)
+
+    @staticmethod
+    def _horner(coef: np.ndarray, t: float) -> float:
+        acc = 0.0
+        for c in coef[::-1]:
+            acc = acc * t + c
+        return float(acc)
+
+    def _account_series(self, mode: _Mode, V: np.ndarray, t: float) -> np.ndarray:
+        """Ledger over [0, t] of a piece given by its series; returns y(t)."""
+        powers = t ** np.arange(len(V))
+        y1 = powers @ V
+        n = len(V)
+        jk = np.add.outer(np.arange(n), np.arange(n)) + 1
+        weights = t ** jk / jk
+        work = float(np.sum((V @ mode.q_motor @ V.T) * weights))
+        damp = float(np.sum((V @ mode.q_damp @ V.T) * weights))
+        self._book(mode, V[0], y1, work, damp)
+        return y1
+
+    def _book(self, mode: _Mode, y0: np.ndarray, y1: np.ndarray, work: float,
+              damp: float) -> None:
+        led = self.ledger
+        led.motor_work += work
+        led.screw_loss += (1.0 - self.params.eta) * work
+        led.damping_loss += damp
+        phase, cz, cp, _ = mode.key
+        fz_mag, fp_mag = model.friction_magnitudes(phase, self.params)
+        if cz in (1, -1):
+            led.friction_loss += fz_mag * cz * float(y1[Z] - y0[Z])
+        if cp in (1, -1):
+            led.friction_loss += fp_mag * cp * float(y1[P] - y0[P])
+        if phase == Phase.STANCE:
+            self.stance_motor_work += work
+
+    @staticmethod
+    def _start_signs(g0: np.ndarray, d0: np.ndarray, mode: _Mode, y: np.ndarray) -> np.ndarray:
+        s = np.sign(g0)
+        # a guard within ~0.1 ns of its zero is at its zero (events are located to 1e-13 s)
+        small = np.abs(g0) <= _NEAR_ZERO + _NEAR_T * np.abs(d0)
+        if np.any(small):
+            d2 = mode.guards @ (mode.A @ (mode.A @ y))
+            for i in np.flatnonzero(small):
+                s[i] = np.sign(d0[i]) if abs(d0[i]) > 1e-12 else np.sign(d2[i])
+        return s
+
+    max_step = 0.01  # s; longest piece integrated in one go (bounds grazing and series length)
+
+    def advance(self, duration: float) -> list[Event]:
+        """Integrate exactly for ``duration`` seconds; returns the events on the way."""
+        if duration < 0 or not math.isfinite(duration):
+            raise ModelError(f"cannot advance by {duration} s")
+        new_events: list[Event] = []
+        n_sub = max(1, math.ceil(duration / self.max_step - 1e-9))
+        h_sub = duration / n_sub
+        t_end = self.t + duration
+        for k in range(n_sub):
+            self._advance_piece(h_sub if k < n_sub - 1 else t_end - self.t, new_events)
+        self.t = t_end
+        self.events.extend(new_events)
+        return new_events
+
+    def _advance_piece(self, h: float, out: list[Event]) -> None:
+        """Advance by ``h <= max_step``: one cached product when no guard is near, otherwise the
+        exact series with event location, event after event."""
+        mode = self._mode
+        assert mode is not None
+        y0 = self.y
+        big, w, n = self._step_data(mode, h)
+        r = big @ y0
+        if self._clean(r[NY:].tolist(), n):
+            wy = (w @ y0).reshape(2, NY) @ y0
+            self._book(mode, y0, r[:NY], float(wy[0]), float(wy[1]))
+            self.y = r[:NY]
+            self.t += h
+            return
+        remaining = h
+        same_instant = 0
+        while remaining > 0:
+            t_hit = self._series_piece(remaining, out)
+            if t_hit is None:
+                return
+            remaining -= t_hit
+            same_instant = same_instant + 1 if t_hit <= 1e-12 else 0
+            if same_instant > _ZENO_LIMIT:
+                raise ModelError(f"event storm at t = {self.t:.9f} s in mode {self.mode_key}")
+
+    def _series_piece(self, h: float, out: list[Event]) -> float | None:
+        """Advance up to ``h`` through the series; None when done, else the time of the event
+        that was handled."""
+        mode = self._mode
+        assert mode is not None
+        y0 = self.y
+        V = self._taylor(mode, y0, h)
+        n = len(mode.guards)
+        assert mode.guard_series is not None
+        coef = (mode.guard_series @ y0).reshape(mode.order, n)
+        dcoef = coef[1:] * np.arange(1, mode.order)[:, None]
+        powers = h ** np.arange(mode.order)
+        g0, g1 = coef[0], powers @ coef
+        d0, d1 = dcoef[0], powers[:-1] @ dcoef
+        s0 = self._start_signs(g0, d0, mode, y0)
+        crossed = s0 * g1 < 0
+        grazing = (s0 * d0 < 0) & (s0 * d1 > 0) & ~crossed
+        t_hit = None
+        which: list[int] = []
+        if crossed.any() or grazing.any():
+            t_hit, which = self._locate(mode, y0, s0, crossed, grazing, h)
+        if t_hit is None:
+            self.y = self._account_series(mode, V, h)
+            self.t += h
+            return None
+        self.y = self._account_series(mode, V, t_hit)
+        self.t += t_hit
+        out.extend(self._handle(mode, which))
+        self._mode = self._select_mode()
+        return t_hit
+
+    @staticmethod
+    def _clean(v: list[float], n: int) -> bool:
+        """Fast test: no guard starts near zero, crosses, or turns back towards zero."""
+        for i in range(n):
+            g0, g1, d0, d1 = v[i], v[n + i], v[2 * n + i], v[3 * n + i]
+            if abs(g0) <= _NEAR_ZERO + _NEAR_T * abs(d0) or g0 * g1 <= 0 or (
+                    g0 * d0 < 0 and g0 * d1 > 0):
+                return False
+        return True
+
+    def _locate(self, mode: _Mode, y0: np.ndarray, s0: np.ndarray, crossed: np.ndarray,
+                grazing: np.ndarray, h: float) -> tuple[float | None, list[int]]:
+        """Earliest guard zero in (0, h] from the exact solution's series."""
+        if mode.series is None:
+            self._prepare_series(mode)
+        assert mode.guard_series is not None
+        n = len(mode.guards)
+        coef = (mode.guard_series @ y0).reshape(mode.order, n)  # guard i: sum_k t^k coef[k, i]
+        times: list[tuple[float, int]] = []
+        for i in np.flatnonzero(crossed | grazing):
+            c = coef[:, i]
+            sign0 = float(s0[i])
+            t_hi = h
+            if grazing[i]:
+                dc = c[1:] * np.arange(1, len(c))
+                try:
+                    t_hi = brentq(lambda t, dc=dc: self._horner(dc, t), 0.0, h, xtol=EVENT_TOL_T)
+                except ValueError:
+                    continue
+                if sign0 * self._horner(c, t_hi) >= 0:
+                    continue
+
+            def f(t: float, c: np.ndarray = c, sign0: float = sign0) -> float:
+                return sign0 * 1e-300 if t <= 0.0 else self._horner(c, t)
+
+            times.append((brentq(f, 0.0, t_hi, xtol=EVENT_TOL_T, rtol=1e-15), int(i)))
+        if not times:
+            return None, []
+        t_first = min(t for t, _ in times)
+        return t_first, [i for t, i in times if t <= t_first + 1e-12]
+
+    def _handle(self, mode: _Mode, which: list[int]) -> list[Event]:
+        prm = self.params
+        kinds = {mode.guard_kinds[i] for i in which}
+        before = self.state
+        out: list[Event] = []
+        if "contact" in kinds:
+            self.y[Z] = prm.l0
+            x = self.state
+            if self.phase == Phase.FLIGHT and x.zdot < 0:
+                self.ledger.touchdown_loss += model.touchdown_loss(x, prm)
+                self.phase = Phase.STANCE
+                self.hops += 1
+                out.append(Event(self.t, "touchdown", before, self.state))
+            elif self.phase == Phase.STANCE and x.zdot > 0:
+                e0 = model.kinetic_energy(x, Phase.STANCE, prm)
+                x1 = model.liftoff(x, prm, nut_locked=mode.key[2] == STOP)
+                self.y[:4] = x1
+                self.phase = Phase.FLIGHT
+                self.ledger.liftoff_loss += e0 - model.kinetic_energy(x1, Phase.FLIGHT, prm)
+                out.append(Event(self.t, "liftoff", before, self.state))
+        if "stop" in kinds and self.y[PD] <= 0:
+            self.y[P] = prm.p_min
+            x = self.state
+            e0 = model.kinetic_energy(x, self.phase, prm)
+            x1 = model.stop_impact(x, self.phase, prm)
+            self.y[:4] = x1
+            self.ledger.stop_loss += e0 - model.kinetic_energy(x1, self.phase, prm)
+            out.append(Event(self.t, "stop", before, self.state))
+        if "vel_z" in kinds:
+            self.y[ZD] = 0.0
+            name = "apex" if self.phase == Phase.FLIGHT else "bottom"
+            out.append(Event(self.t, name, before, self.state))
+        if "vel_p" in kinds:
+            self.y[PD] = 0.0
+            out.append(Event(self.t, "pdot_zero", before, self.state))
+        for kind in kinds - {"contact", "stop", "vel_z", "vel_p"}:
+            out.append(Event(self.t, kind, before, self.state))
+        return out

@@ -29,7 +29,10 @@ from hopper_sim.params import HopperParams
 Z, ZD, P, PD, ONE, U = range(6)
 NY = 6
 STOP = 2  # p-coordinate mode: nut held at its end stop
+LOCK = 3  # z-coordinate mode in stance: leg fully extended on its stop, toe on the ground
 STUCK = 0
+V_LOCK = 0.01  # m/s; a liftoff slower than this (a hop under 5 um) ends the Zeno run of
+# ever smaller hops: the body comes to rest on the leg stop (LOCK) instead
 EVENT_TOL_T = 1e-13  # s, Brent's tolerance on event times
 _NEAR_ZERO = 1e-12  # guard units; below this a guard is at its zero
 _NEAR_T = 1e-10  # s; a guard this close in time to its zero is at its zero
@@ -82,11 +85,12 @@ class Ledger:
     touchdown_loss: float = 0.0    # toe kinetic energy at touchdown
     liftoff_loss: float = 0.0      # momentum sharing with the toe at liftoff
     stop_loss: float = 0.0         # nut hitting its end stop
+    lock_loss: float = 0.0         # body stopped at full extension (limit of vanishing hops)
     initial_energy: float = 0.0
 
     def losses(self) -> float:
         return (self.screw_loss + self.damping_loss + self.friction_loss + self.touchdown_loss
-                + self.liftoff_loss + self.stop_loss)
+                + self.liftoff_loss + self.stop_loss + self.lock_loss)
 
     def balance(self, energy_now: float) -> float:
         """E(now) - E(0) - (motor work - losses) [J]."""
@@ -231,7 +235,7 @@ class HybridSimulator:
             h_p = h_p - fp_mag * cp * _e(ONE)
         H = np.vstack([h_z, h_p])
         M = model.mass_matrix(phase, prm)
-        free = [i for i, s in enumerate((cz, cp)) if s in (1, -1)]
+        free = [i for i, s in enumerate((cz, cp)) if s in (1, -1)]  # STUCK, STOP, LOCK: held
         held = [i for i in (0, 1) if i not in free]
         acc = np.zeros((2, NY))
         if free:
@@ -244,8 +248,8 @@ class HybridSimulator:
             A[P, PD] = 1.0
         A[ZD] = acc[0]
         A[PD] = acc[1]
-        guards = [_e(Z) - prm.l0 * _e(ONE)]
-        kinds = ["contact"]
+        guards = [_e(Z) - prm.l0 * _e(ONE)] if cz != LOCK else [hold[0]]
+        kinds = ["contact"] if cz != LOCK else ["unlock"]
         if cz in (1, -1):  # always: apex and bottom are events even without friction
             guards.append(_e(ZD)); kinds.append("vel_z")
         if cz == STUCK:
@@ -299,6 +303,8 @@ class HybridSimulator:
             cz_opts = [int(np.sign(y[ZD]))]
         else:
             cz_opts = [STUCK, 1, -1]
+        if phase == Phase.STANCE and abs(y[Z] - prm.l0) <= 1e-12 and y[ZD] == 0.0:
+            cz_opts = [LOCK, *cz_opts]
         at_stop = abs(y[P] - prm.p_min) <= 1e-12 and y[PD] <= vtol
         if at_stop:
             cp_opts = [STOP, 1]
@@ -325,7 +331,11 @@ class HybridSimulator:
         phase, cz, cp, piece = mode.key
         ydot = mode.A @ y
         tol = 1e-9
-        if cz == STUCK:
+        if cz == LOCK:
+            assert mode.hold_z is not None
+            if mode.hold_z @ y < -tol:  # the leg's stop can only pull the body down
+                return False
+        elif cz == STUCK:
             assert mode.hold_z is not None
             if abs(mode.hold_z @ y) > fz_mag + tol:
                 return False
@@ -560,6 +570,13 @@ class HybridSimulator:
                 self.phase = Phase.STANCE
                 self.hops += 1
                 out.append(Event(self.t, "touchdown", before, self.state))
+            elif self.phase == Phase.STANCE and 0 < x.zdot < V_LOCK:
+                # Zeno limit: hops of vanishing height; the body comes to rest on the leg stop
+                e0 = model.kinetic_energy(x, Phase.STANCE, prm)
+                pdot = 0.0 if mode.key[2] == STOP else x.pdot - prm.m_n / prm.alpha * x.zdot
+                self.y[ZD], self.y[PD] = 0.0, pdot
+                self.ledger.lock_loss += e0 - model.kinetic_energy(self.state, Phase.STANCE, prm)
+                out.append(Event(self.t, "lock", before, self.state))
             elif self.phase == Phase.STANCE and x.zdot > 0:
                 e0 = model.kinetic_energy(x, Phase.STANCE, prm)
                 x1 = model.liftoff(x, prm, nut_locked=mode.key[2] == STOP)

@@ -137,10 +137,11 @@ def load_yaml_section(path: str | Path, node: str) -> dict[str, Any]:
     sections = [k for k, v in data.items() if isinstance(v, dict) and "ros__parameters" in v]
     if not sections:
         return dict(data)
-    for key in (node, "/" + node, "/**", "**"):
+    merged: dict[str, Any] = {}
+    for key in ("/**", "**", node, "/" + node):  # wildcard first, the node's own section wins
         if key in data:
-            return dict(data[key]["ros__parameters"])
-    return {}
+            merged.update(data[key]["ros__parameters"])
+    return merged
 
 
 def params_from_yaml(path: str | Path, node: str = "plant") -> HopperParams:

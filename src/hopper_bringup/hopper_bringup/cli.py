@@ -1,0 +1,103 @@
+"""``./hopper``: the project's command line (simulate, run, ...)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from hopper_sim.model import ModelError
+from hopper_sim.params import HopperParams, ParameterError, load_yaml_section, params_from_yaml
+from hopper_sim.simulate import HOP_KEYS, PaperGains, simulate_paper, steady_state
+
+
+def default_config() -> Path:
+    """The embedded default configuration (installed share/, else the source tree)."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        path = Path(get_package_share_directory("hopper_bringup")) / "config" / "default.yaml"
+        if path.exists():
+            return path
+    except Exception:  # noqa: BLE001 - not installed: fall back to the source tree
+        pass
+    return Path(__file__).resolve().parents[1] / "config" / "default.yaml"
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    cfg = Path(args.params) if args.params else default_config()
+    params = params_from_yaml(cfg, "plant") if cfg.exists() else HopperParams()
+    ctrl = load_yaml_section(cfg, "controller") if cfg.exists() else {}
+    gains = PaperGains(
+        taubar=args.taubar if args.taubar is not None else float(ctrl.get("taubar", 1.2)),
+        kp=args.kp if args.kp is not None else float(ctrl.get("kp", 80.0)),
+        kd=args.kd if args.kd is not None else float(ctrl.get("kd", 10.0)))
+    plant = load_yaml_section(cfg, "plant") if cfg.exists() else {}
+    drop = args.drop_height if args.drop_height is not None else float(
+        plant.get("drop_height", 0.70))
+    rows, sim = simulate_paper(params, gains, drop, args.duration)
+    if args.json:
+        for row in rows:
+            print(json.dumps({k: float(v) if k != "hop" else int(v)
+                              for k, v in row.as_dict().items()}))
+        return 0
+    print(f"hopper simulate: taubar {gains.taubar} Nm, kp {gains.kp} Nm/m, kd {gains.kd} Nms/m, "
+          f"drop from {drop} m, {args.duration} s (model: {cfg})")
+    head = (f"{'hop':>4} {'t_td':>7} {'v_td':>7} {'v_lo':>6} {'stance':>7} {'flight':>7} "
+            f"{'apex-l0':>8} {'E_motor':>8} {'P_mean':>7} {'P_peak':>7} {'tau_pk':>6} "
+            f"{'loss_td':>7} {'loss_lo':>7}")
+    print(head)
+    print(f"{'':>4} {'s':>7} {'m/s':>7} {'m/s':>6} {'s':>7} {'s':>7} {'m':>8} {'J':>8} "
+          f"{'W':>7} {'W':>7} {'Nm':>6} {'J':>7} {'J':>7}")
+    for r in rows:
+        print(f"{r.hop:>4} {r.t_touchdown:7.3f} {r.touchdown_velocity:7.3f} "
+              f"{r.liftoff_velocity:6.3f} {r.stance_duration:7.4f} {r.flight_duration:7.4f} "
+              f"{r.apex_height - params.l0:8.4f} {r.motor_energy:8.3f} "
+              f"{r.mean_stance_power:7.1f} {r.peak_power:7.1f} {r.peak_torque:6.3f} "
+              f"{r.touchdown_loss:7.3f} {r.liftoff_loss:7.3f}")
+    led = sim.ledger
+    print(f"\nhops completed: {len(rows)}; steady (last 5 apexes within 1 mm): "
+          f"{'yes' if steady_state(rows) else 'no'}")
+    if rows:
+        r = rows[-1]
+        print(f"last hop: apex {r.apex_height - params.l0:.4f} m above l0, stance "
+              f"{r.stance_duration:.4f} s, motor energy {r.motor_energy:.2f} J, mean stance "
+              f"power {r.mean_stance_power:.1f} W, touchdown loss {r.touchdown_loss:.3f} J")
+    print(f"energy ledger: motor work {led.motor_work:.3f} J, losses {led.losses():.3f} J, "
+          f"balance error {led.balance(sim.energy()):.2e} J")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="hopper", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("simulate", help="run the paper's controller on the model, no ROS graph")
+    s.add_argument("--taubar", type=float, help="stance torque level [Nm], 0 <= taubar < 1.78")
+    s.add_argument("--kp", type=float, help="flight PD stiffness on p [Nm/m]")
+    s.add_argument("--kd", type=float, help="flight PD damping on pdot [Nms/m]")
+    s.add_argument("--drop-height", type=float, help="drop from rest at this body height [m]")
+    s.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
+    s.add_argument("--params", help="parameter YAML (default: the embedded configuration)")
+    s.add_argument("--json", action="store_true", help="one JSON object per completed hop")
+    s.set_defaults(func=_simulate)
+    try:
+        from hopper_bringup import launcher
+
+        launcher.add_subcommands(sub)
+    except ImportError as exc:  # the graph needs the built workspace
+        sub.add_parser("run", help=f"unavailable: {exc}")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ParameterError, ModelError, FileNotFoundError) as exc:
+        print(f"hopper {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,34 @@
+"""Declare the model's parameters on a node with descriptors and build HopperParams (ROS edge)."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+
+from hopper_sim.params import HopperParams, ParameterError
+
+
+def declare(node, name: str, default, description: str, lo: float | None = None,  # noqa: ANN001
+            hi: float | None = None, read_only: bool = True):
+    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if lo is not None and hi is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    return node.declare_parameter(name, default, desc).value
+
+
+def declare_model(node) -> HopperParams:  # noqa: ANN001
+    """Declare every HopperParams field (default: Table 1) and validate them together."""
+    defaults = HopperParams()
+    values = {f.name: float(declare(node, f.name, float(getattr(defaults, f.name)),
+                                    f"model parameter {f.name} (SI), see hopper_sim.params"))
+              for f in fields(HopperParams)}
+    return HopperParams(**values)
+
+
+def fail(node, exc: Exception) -> None:  # noqa: ANN001
+    node.get_logger().fatal(f"bad parameter: {exc}")
+    raise SystemExit(2) from exc
+
+
+__all__ = ["declare", "declare_model", "fail", "ParameterError"]

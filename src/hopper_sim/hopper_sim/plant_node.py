@@ -1,0 +1,201 @@
+"""``ros2 run hopper_sim plant``: the simulated leg behind the hopper_msgs contract."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from hopper_msgs.msg import HopperState, LegSensors, PlantInfo, TorqueCommand
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from hopper_sim import ros_convert as rc
+from hopper_sim.hybrid import HybridSimulator
+from hopper_sim.model import ModelError, State
+from hopper_sim.node_params import ParameterError, declare, declare_model, fail
+from hopper_sim.sensors import SensorModel, SensorSampler
+
+ABSURD_TORQUE = 10.0  # x tau_hat: a command beyond this is rejected, not merely saturated
+STEP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class Plant(Node):
+    def __init__(self) -> None:
+        super().__init__("plant")
+        try:
+            self.params = declare_model(self)
+            self.rate = declare(self, "control_rate", 1000.0, "sensor rate [Hz]", 10.0, 10000.0)
+            self.mode = declare(self, "timing_mode", "lockstep", "lockstep | realtime")
+            self.drop = declare(self, "drop_height", 0.70, "drop from rest at z [m] (>= l0)",
+                                0.0, 5.0)
+            self.timeout = declare(self, "command_timeout", 0.02, "stale command [s]", 0.0, 10.0)
+            self.wait_wall = declare(self, "command_wait_wall", 0.5,
+                                     "lockstep: wall time to wait for a command [s]", 0.001, 60.0)
+            noise = declare(self, "sensor_noise", True, "encoder quantisation and pot noise")
+            seed = declare(self, "seed", 1, "sensor noise seed")
+            if self.mode not in ("lockstep", "realtime"):
+                raise ParameterError(f"timing_mode = {self.mode!r}: allowed: lockstep, realtime")
+            if self.drop < self.params.l0:
+                raise ParameterError(f"drop_height = {self.drop}: allowed range is "
+                                     f"[l0 = {self.params.l0}, 5.0] m")
+        except ParameterError as exc:
+            fail(self, exc)
+        self.dt = 1.0 / self.rate
+        self.sim = HybridSimulator(self.params)
+        self.sensors = SensorSampler(self.params, SensorModel(enabled=noise, seed=seed), self.dt)
+        self.counts = {"rejected_nonfinite": 0, "rejected_absurd": 0, "stale_stamp": 0,
+                       "timeouts": 0, "steps": 0}
+        self.paused = False
+        self.pub_sensors = self.create_publisher(LegSensors, "/hopper/sensors", STEP_QOS)
+        self.pub_truth = self.create_publisher(HopperState, "/hopper/sim/truth", STEP_QOS)
+        self.pub_joints = self.create_publisher(JointState, "/joint_states", STEP_QOS)
+        self.pub_clock = self.create_publisher(Clock, "/clock", STEP_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_info = self.create_publisher(PlantInfo, "/hopper/plant_info", latched)
+        self.create_subscription(TorqueCommand, "/hopper/torque_command", self.on_command,
+                                 STEP_QOS)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.create_service(SetBool, "~/pause", self.on_pause)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.reset()
+        self.publish_info()
+        if self.mode == "lockstep":
+            self.create_timer(0.005, self.lockstep_watchdog)
+        else:
+            self.create_timer(self.dt, self.realtime_tick)
+
+    def reset(self) -> None:
+        self.sim.reset(State(self.drop, 0.0, self.params.p_min, 0.0))
+        self.sim.set_input(0.0)
+        self.sensors.reset()
+        self.cmd, self.cmd_t = 0.0, -math.inf
+        self.started = False
+        self.waiting_since = time.monotonic()
+
+    def publish_info(self) -> None:
+        d = self.params.as_dict()
+        self.pub_info.publish(PlantInfo(
+            header=rc._header(0.0), plant=PlantInfo.SIMULATION, node_name=self.get_name(),
+            control_rate=self.rate, timing_mode=self.mode, parameter_names=list(d),
+            parameter_values=list(d.values())))
+
+    def publish_sample(self) -> None:
+        """Publish the sample for the current sim time (and /clock)."""
+        t, x = self.sim.t, self.sim.state
+        values = self.sensors.sample(x, self.sim.phase)
+        self.pub_clock.publish(Clock(clock=rc.to_stamp(t)))
+        self.pub_sensors.publish(rc.sensors_msg(t, values, self.sim.applied_torque(),
+                                                self.sim.y[5]))
+        self.pub_truth.publish(rc.state_msg(t, x, self.sim.phase, self.sim.hops))
+        self.pub_joints.publish(rc.joint_state_msg(t, x, self.sim.applied_torque()))
+        self.waiting_since = time.monotonic()
+
+    def step(self, torque: float) -> None:
+        try:
+            self.sim.set_input(torque)
+            self.sim.advance(self.dt)
+        except ModelError as exc:
+            self.get_logger().error(f"model failure, resetting: {exc}")
+            self.reset()
+        self.counts["steps"] += 1
+
+    def valid(self, torque: float) -> bool:
+        if not math.isfinite(torque):
+            self.counts["rejected_nonfinite"] += 1
+            return False
+        if abs(torque) > ABSURD_TORQUE * self.params.tau_hat:
+            self.counts["rejected_absurd"] += 1
+            return False
+        return True
+
+    def on_command(self, msg: TorqueCommand) -> None:
+        """Lockstep: a command for the current sample advances the plant; realtime: hold it."""
+        ok = self.valid(msg.torque)
+        stamp = rc.stamp_ns(msg.header.stamp)
+        now = int(round(self.sim.t * 1e9))
+        if self.mode == "realtime":
+            if stamp > now or now - stamp > self.timeout * 1e9:
+                self.counts["stale_stamp"] += 1
+            elif ok:
+                self.cmd, self.cmd_t = msg.torque, self.sim.t
+            return
+        if stamp != now:
+            self.counts["stale_stamp"] += 1
+            return
+        if self.paused:
+            return
+        self.step(msg.torque if ok else 0.0)
+        self.publish_sample()
+
+    def lockstep_watchdog(self) -> None:
+        """Start once someone listens and answers; a missing command means a zero-torque step."""
+        if self.paused:
+            return
+        if not self.started:
+            if (self.pub_sensors.get_subscription_count() > 0
+                    and self.count_publishers("/hopper/torque_command") > 0):
+                self.started = True
+                self.publish_sample()
+            return
+        if time.monotonic() - self.waiting_since > self.wait_wall:
+            self.counts["timeouts"] += 1
+            self.get_logger().warning("no torque command in time: zero-torque step",
+                                      throttle_duration_sec=2.0)
+            self.step(0.0)
+            self.publish_sample()
+
+    def realtime_tick(self) -> None:
+        if self.paused:
+            return
+        fresh = self.sim.t - self.cmd_t <= self.timeout
+        if not fresh and self.cmd_t > -math.inf:
+            self.counts["timeouts"] += 1
+            self.cmd_t = -math.inf
+            self.get_logger().warning("torque command stale: zero torque")
+        self.step(self.cmd if fresh else 0.0)
+        self.publish_sample()
+
+    def on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self.reset()
+        res.success, res.message = True, f"dropped again from {self.drop} m"
+        return res
+
+    def on_pause(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
+        self.paused = bool(req.data)
+        if not self.paused:
+            self.waiting_since = time.monotonic()
+            if self.started and self.mode == "lockstep":
+                self.publish_sample()
+        res.success, res.message = True, "paused" if self.paused else "running"
+        return res
+
+    def publish_diagnostics(self) -> None:
+        bad = self.counts["rejected_nonfinite"] + self.counts["rejected_absurd"]
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if bad or self.counts["timeouts"] else DiagnosticStatus.OK,
+            name="hopper/plant", hardware_id="simulation",
+            message=f"t = {self.sim.t:.3f} s, {bad} commands rejected",
+            values=[KeyValue(key=k, value=str(v)) for k, v in self.counts.items()]
+            + [KeyValue(key="sim_time", value=f"{self.sim.t:.6f}")])
+        self.pub_diag.publish(DiagnosticArray(header=rc._header(self.sim.t), status=[status]))
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Plant()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

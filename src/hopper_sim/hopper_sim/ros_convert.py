@@ -1,0 +1,47 @@
+"""Conversions between the core's values and hopper_msgs / standard messages (the only place)."""
+
+from __future__ import annotations
+
+from builtin_interfaces.msg import Time
+from hopper_msgs.msg import HopperState, LegSensors
+from sensor_msgs.msg import JointState
+
+from hopper_sim.model import Phase, State
+
+
+def to_stamp(t: float) -> Time:
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def from_stamp(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def stamp_ns(stamp: Time) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def sensors_msg(t: float, values: tuple[float, float, float, float], applied: float,
+                commanded: float) -> LegSensors:
+    z, p, omega, leg = values
+    return LegSensors(body_height=z, actuator_length=p, motor_velocity=omega, leg_length=leg,
+                      motor_torque=applied, commanded_torque=commanded,
+                      header=_header(t))
+
+
+def state_msg(t: float, x: State, phase: Phase, hops: int) -> HopperState:
+    return HopperState(header=_header(t), phase=int(phase), body_height=x.z,
+                       body_velocity=x.zdot, actuator_length=x.p, actuator_velocity=x.pdot,
+                       hop=hops)
+
+
+def joint_state_msg(t: float, x: State, force: float) -> JointState:
+    return JointState(header=_header(t), name=["body_height", "actuator"], position=[x.z, x.p],
+                      velocity=[x.zdot, x.pdot], effort=[0.0, force])
+
+
+def _header(t: float):  # noqa: ANN202 - std_msgs Header
+    from std_msgs.msg import Header
+
+    return Header(stamp=to_stamp(t), frame_id="hopper")

@@ -1,0 +1,150 @@
+"""Start real node processes on an isolated ROS domain, collect their messages, stop them.
+
+Executables are resolved exactly as ``ros2 run`` resolves them:
+``get_package_prefix(pkg)/lib/pkg/exe``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+_DOMAIN_LOCK = threading.Lock()
+_next_domain = [100 + (os.getpid() % 60) * 2]
+
+
+def executable(pkg: str, exe: str) -> Path:
+    from ament_index_python.packages import get_package_prefix
+
+    return Path(get_package_prefix(pkg)) / "lib" / pkg / exe
+
+
+def unique_domain() -> int:
+    """A ROS_DOMAIN_ID no other test in this or another pytest process uses (by a lock file)."""
+    with _DOMAIN_LOCK:
+        for _ in range(200):
+            d = _next_domain[0]
+            _next_domain[0] = 100 + (d - 99) % 130
+            lock = Path(f"/tmp/hopper-domain-{d}.lock")
+            try:
+                fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+                os.write(fd, str(os.getpid()).encode())
+                os.close(fd)
+                return d
+            except FileExistsError:
+                try:
+                    pid = int(lock.read_text() or "0")
+                    os.kill(pid, 0)
+                except (ValueError, ProcessLookupError, PermissionError):
+                    lock.unlink(missing_ok=True)
+        raise RuntimeError("no free ROS_DOMAIN_ID")
+
+
+@dataclass
+class Proc:
+    name: str
+    popen: subprocess.Popen
+    log: Path
+    returncode: int | None = None
+
+    def stderr(self) -> str:
+        return self.log.read_text(errors="replace")
+
+
+@dataclass
+class Graph:
+    """One isolated graph: processes plus an in-test rclpy node to listen and publish."""
+
+    tmp: Path
+    domain: int = field(default_factory=unique_domain)
+    procs: list[Proc] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain),
+                        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
+                        RCUTILS_COLORIZED_OUTPUT="0")
+        self._context = None
+        self.node = None
+
+    # processes ---------------------------------------------------------------------------------
+    def start(self, pkg: str, exe: str, *ros_args: str, name: str | None = None) -> Proc:
+        path = executable(pkg, exe)
+        log = self.tmp / f"{name or exe}-{len(self.procs)}.log"
+        cmd = [str(path)]
+        if ros_args:
+            cmd += ["--ros-args", *ros_args]
+        fh = open(log, "wb")
+        popen = subprocess.Popen(cmd, env=self.env, stdout=fh, stderr=subprocess.STDOUT,
+                                 start_new_session=True)
+        proc = Proc(name or exe, popen, log)
+        self.procs.append(proc)
+        return proc
+
+    def stop(self, proc: Proc, timeout: float = 10.0) -> int:
+        if proc.popen.poll() is None:
+            proc.popen.send_signal(signal.SIGINT)
+            try:
+                proc.popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                proc.popen.kill()
+                proc.popen.wait()
+        proc.returncode = proc.popen.returncode
+        return proc.returncode
+
+    def kill(self, proc: Proc) -> None:
+        proc.popen.kill()
+        proc.popen.wait()
+        proc.returncode = proc.popen.returncode
+
+    # in-test node ------------------------------------------------------------------------------
+    def rcl(self):  # noqa: ANN201
+        """An rclpy node in this process on the graph's domain (own context)."""
+        if self.node is None:
+            import rclpy
+            from rclpy.context import Context
+
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+            self._context = Context()
+            rclpy.init(context=self._context, domain_id=self.domain)
+            self.node = rclpy.create_node(f"harness_{self.domain}", context=self._context)
+            from rclpy.executors import SingleThreadedExecutor
+
+            self._executor = SingleThreadedExecutor(context=self._context)
+            self._executor.add_node(self.node)
+        return self.node
+
+    def collect(self, msg_type, topic: str, qos=None):  # noqa: ANN001, ANN201
+        """Subscribe and return the list the messages are appended to."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        out: list = []
+        qos = qos or QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        self.rcl().create_subscription(msg_type, topic, out.append, qos)
+        return out
+
+    def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
+        self.rcl()
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            self._executor.spin_once(timeout_sec=0.01)
+            if cond():
+                return True
+            for p in self.procs:
+                if p.popen.poll() is not None and p.returncode is None:
+                    p.returncode = p.popen.returncode
+        return cond()
+
+    def close(self) -> dict[str, int]:
+        codes = {f"{p.name}#{i}": self.stop(p) for i, p in enumerate(self.procs)}
+        if self.node is not None:
+            self.node.destroy_node()
+            self._context.try_shutdown()
+            self.node = None
+        Path(f"/tmp/hopper-domain-{self.domain}.lock").unlink(missing_ok=True)
+        return codes

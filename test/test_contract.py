@@ -1,0 +1,72 @@
+"""The message contract: every type serializes, and crosses processes over real DDS."""
+
+import math
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from contract_samples import SAMPLES, build
+from hopper_msgs.msg import HopperState, PhaseEvent, PlantInfo
+
+
+
+
+def _same(a, b):
+    for k in SAMPLES[type(a)]:
+        va, vb = getattr(a, k), getattr(b, k)
+        if isinstance(va, float) and math.isnan(va):
+            assert math.isnan(vb)
+        else:
+            assert list(va) == list(vb) if not isinstance(va, (int, float, str)) else va == vb
+    assert (a.header.stamp.sec, a.header.stamp.nanosec) == (b.header.stamp.sec,
+                                                            b.header.stamp.nanosec)
+
+
+@pytest.mark.parametrize("msg_type", list(SAMPLES), ids=lambda t: t.__name__)
+def test_cdr_round_trip(msg_type):
+    msg = build(msg_type)
+    _same(msg, deserialize_message(serialize_message(msg), msg_type))
+
+
+def test_constants_in_the_messages():
+    assert (HopperState.FLIGHT, HopperState.STANCE) == (0, 1)
+    assert (PhaseEvent.TOUCHDOWN, PhaseEvent.BOTTOM, PhaseEvent.LIFTOFF, PhaseEvent.APEX) == (
+        0, 1, 2, 3)
+    assert (PlantInfo.SIMULATION, PlantInfo.HARDWARE) == ("simulation", "hardware")
+
+
+def test_every_type_crosses_two_processes(graph, tmp_path):
+    """A child process publishes one of each type; this process receives them over DDS."""
+    received = {t: graph.collect(t, f"/contract/{t.__name__}") for t in SAMPLES}
+    script = tmp_path / "pub.py"
+    script.write_text(textwrap.dedent(f"""
+        import time, rclpy, sys
+        sys.path.insert(0, {str(__import__("pathlib").Path(__file__).parent)!r})
+        from contract_samples import SAMPLES, build
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        rclpy.init()
+        node = rclpy.create_node("contract_pub")
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        pubs = {{t: node.create_publisher(t, "/contract/" + t.__name__, qos) for t in SAMPLES}}
+        end = time.time() + 20
+        while time.time() < end:
+            if all(p.get_subscription_count() > 0 for p in pubs.values()):
+                break
+            time.sleep(0.05)
+        for t, p in pubs.items():
+            p.publish(build(t))
+        time.sleep(1.0)
+        node.destroy_node(); rclpy.shutdown()
+    """))
+    child = subprocess.Popen([sys.executable, str(script)], env=graph.env)
+    try:
+        assert graph.spin_until(lambda: all(received.values()), timeout=30), {
+            t.__name__: len(v) for t, v in received.items()}
+    finally:
+        child.wait(timeout=30)
+    assert child.returncode == 0
+    for t, msgs in received.items():
+        _same(build(t), msgs[0])

@@ -1,0 +1,104 @@
+"""The plant node as a real process: lockstep determinism, garbage commands, latched info."""
+
+import math
+
+from hopper_msgs.msg import LegSensors, PlantInfo, TorqueCommand
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from graph_harness import Graph
+
+N_SAMPLES = 600
+
+
+def _run_lockstep(tmp_path, seed: int, garbage: bool = False):
+    g = Graph(tmp_path)
+    try:
+        node = g.rcl()
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        pub = node.create_publisher(TorqueCommand, "/hopper/torque_command", qos)
+        samples: list[LegSensors] = []
+
+        def answer(msg: LegSensors) -> None:
+            samples.append(msg)
+            t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            cmd = TorqueCommand()
+            cmd.header.stamp = msg.header.stamp
+            if garbage and len(samples) % 50 == 10:
+                for bad in (math.nan, math.inf, 1e9):
+                    junk = TorqueCommand(torque=bad)
+                    junk.header.stamp = msg.header.stamp
+                    pub.publish(junk)  # rejected: the plant still waits for a good one
+                stale = TorqueCommand(torque=1.0)
+                stale.header.stamp.sec = 1000  # from the future
+                pub.publish(stale)
+            cmd.torque = 0.8 * math.sin(7.0 * t)  # deterministic function of the sample time
+            pub.publish(cmd)
+
+        node.create_subscription(LegSensors, "/hopper/sensors", answer, qos)
+        g.start("hopper_sim", "plant", "-p", f"seed:={seed}", "-p", "drop_height:=0.65",
+                "-p", "command_wait_wall:=5.0")
+        assert g.spin_until(lambda: len(samples) >= N_SAMPLES, timeout=60), len(samples)
+        return g, samples
+    except BaseException:
+        g.close()
+        raise
+
+
+def _stream(samples):
+    return [(m.header.stamp.sec, m.header.stamp.nanosec, m.body_height, m.actuator_length,
+             m.motor_velocity, m.leg_length, m.motor_torque) for m in samples[:N_SAMPLES]]
+
+
+def test_lockstep_is_deterministic_for_a_seed(tmp_path):
+    streams = []
+    for run in range(2):
+        (tmp_path / str(run)).mkdir()
+        g, samples = _run_lockstep(tmp_path / str(run), seed=7)
+        streams.append(_stream(samples))
+        codes = g.close()
+        assert all(c == 0 for c in codes.values()), codes
+    a, b = streams
+    assert [s[:2] for s in a] == [s[:2] for s in b]
+    assert max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra[2:], rb[2:])) <= 1e-12
+    # the stream is a real hop: the body fell to the ground and the stamps advance by 1 ms
+    assert min(s[2] for s in a) < 0.595 < a[0][2]
+    assert a[1][1] - a[0][1] == 1_000_000
+
+
+def test_garbage_commands_never_reach_the_integrator(tmp_path):
+    g, samples = _run_lockstep(tmp_path, seed=1, garbage=True)
+    try:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        diags = g.collect(DiagnosticArray, "/diagnostics")
+        assert g.spin_until(lambda: len(diags) >= 2, timeout=10)
+        values = {kv.key: kv.value for kv in diags[-1].status[0].values}
+        # every applied torque is the good command of its step, never a NaN/inf/1e9 one
+        assert all(math.isfinite(m.motor_torque) and abs(m.motor_torque) <= 1.78 for m in
+                   samples)
+        assert int(values["rejected_nonfinite"]) >= 2 * 10
+        assert int(values["rejected_absurd"]) >= 10
+        assert int(values["stale_stamp"]) >= 10
+        assert int(values["timeouts"]) == 0
+        info = []
+        g.rcl().create_subscription(PlantInfo, "/hopper/plant_info", info.append, QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        assert g.spin_until(lambda: bool(info), timeout=10)  # latched: arrives to a late joiner
+        assert info[0].plant == "simulation" and "k" in info[0].parameter_names
+    finally:
+        codes = g.close()
+    assert all(c == 0 for c in codes.values()), codes
+
+
+def test_bad_parameter_names_itself_at_start_up(tmp_path):
+    g = Graph(tmp_path)
+    try:
+        p = g.start("hopper_sim", "plant", "-p", "drop_height:=0.3")
+        p.popen.wait(timeout=30)
+        assert p.popen.returncode != 0
+        assert "drop_height = 0.3: allowed range is [l0 = 0.595" in p.stderr()
+        p2 = g.start("hopper_sim", "plant", "-p", "m_b:=-1.0")
+        p2.popen.wait(timeout=30)
+        assert p2.popen.returncode != 0 and "m_b = -1.0: allowed range is (0, inf)" in p2.stderr()
+    finally:
+        g.close()

@@ -1,0 +1,132 @@
+"""Phase and velocity estimation from the leg's sensors (pure; no ROS).
+
+Two small Kalman filters with model-based prediction: the body height uses the known ballistic
+flight and the spring force in stance; the actuator uses the reported applied torque. Phase changes
+need the estimated height past ``l0`` *and* the velocity pointing the right way, and a phase must
+last ``min_dwell`` before it may end, so sensor noise cannot produce a second touchdown in a hop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import NamedTuple
+
+import numpy as np
+
+from hopper_sim.model import Phase
+from hopper_sim.params import HopperParams
+
+
+class EventKind(IntEnum):
+    """Values match ``hopper_msgs/PhaseEvent``."""
+
+    TOUCHDOWN = 0
+    BOTTOM = 1
+    LIFTOFF = 2
+    APEX = 3
+
+
+class Estimate(NamedTuple):
+    t: float
+    phase: Phase
+    z: float
+    zdot: float
+    p: float
+    pdot: float
+    hop: int
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    z_noise: float = 10e-6      # m, 1 sigma of the body-height measurement (quantisation)
+    p_noise: float = 2e-6       # m, 1 sigma of the actuator-length measurement
+    accel_noise_stance: float = 3.0   # m/s^2, model error of the stance prediction
+    accel_noise_flight: float = 0.3   # m/s^2, model error in flight
+    accel_noise_p: float = 2.0        # m/s^2 on the actuator
+    min_dwell: float = 0.02     # s, shortest phase that may end
+
+
+class _KF:
+    def __init__(self, r: float) -> None:
+        self.x = np.zeros(2)
+        self.P = np.diag([1e-6, 1.0])
+        self.r = r ** 2
+        self.ready = False
+
+    def step(self, meas: float, acc: float, dt: float, q: float) -> None:
+        if not self.ready:
+            self.x[:] = meas, 0.0
+            self.ready = True
+            return
+        F = np.array([[1.0, dt], [0.0, 1.0]])
+        self.x = F @ self.x + np.array([0.5 * dt * dt, dt]) * acc
+        G = np.array([0.5 * dt * dt, dt])
+        self.P = F @ self.P @ F.T + np.outer(G, G) * q ** 2
+        s = self.P[0, 0] + self.r
+        k = self.P[:, 0] / s
+        self.x = self.x + k * (meas - self.x[0])
+        self.P = self.P - np.outer(k, self.P[0])
+
+
+class PhaseEstimator:
+    """Feed :meth:`update` every sensor sample; it returns the estimate and any events."""
+
+    def __init__(self, params: HopperParams, config: EstimatorConfig | None = None) -> None:
+        self.params = params
+        self.cfg = config or EstimatorConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self.kz = _KF(self.cfg.z_noise)
+        self.kp = _KF(self.cfg.p_noise)
+        self.phase = Phase.FLIGHT
+        self.phase_since = -np.inf
+        self.hop = 0
+        self.t_prev: float | None = None
+        self.bottom_done = True
+        self.apex_done = True
+
+    def update(self, t: float, z: float, p: float, torque: float
+               ) -> tuple[Estimate, list[tuple[EventKind, Estimate]]]:
+        prm, cfg = self.params, self.cfg
+        dt = 0.0 if self.t_prev is None else t - self.t_prev
+        self.t_prev = t
+        zh, zdh = self.kz.x
+        ph, pdh = self.kp.x
+        if self.phase == Phase.STANCE:
+            f_s = prm.k * (prm.s0 - zh + ph) + prm.c * (pdh - zdh)
+            acc_z = (f_s - prm.m_bn * prm.g) / prm.m_bn
+            q = cfg.accel_noise_stance
+        else:
+            f_s = prm.k * (prm.s0 - prm.l0 + ph) + prm.c * pdh
+            acc_z = -prm.g
+            q = cfg.accel_noise_flight
+        acc_p = (prm.eta * torque / prm.r - f_s) / prm.alpha
+        if dt > 0 or not self.kz.ready:
+            self.kz.step(z, acc_z, dt, q)
+            self.kp.step(p, acc_p, dt, cfg.accel_noise_p)
+        zh, zdh = self.kz.x
+        ph, pdh = self.kp.x
+        events: list[tuple[EventKind, Estimate]] = []
+        dwell = t - self.phase_since >= cfg.min_dwell
+        if self.phase == Phase.FLIGHT and zh <= prm.l0 and zdh < 0 and dwell:
+            self.phase, self.phase_since = Phase.STANCE, t
+            self.hop += 1
+            self.bottom_done = False
+            events.append((EventKind.TOUCHDOWN, self._est(t)))
+        elif self.phase == Phase.STANCE and zh >= prm.l0 and zdh > 0 and dwell:
+            self.phase, self.phase_since = Phase.FLIGHT, t
+            self.apex_done = False
+            events.append((EventKind.LIFTOFF, self._est(t)))
+        elif self.phase == Phase.STANCE and not self.bottom_done and zdh >= 0:
+            self.bottom_done = True
+            events.append((EventKind.BOTTOM, self._est(t)))
+        elif self.phase == Phase.FLIGHT and not self.apex_done and zdh <= 0:
+            self.apex_done = True
+            events.append((EventKind.APEX, self._est(t)))
+        return self._est(t), events
+
+    def _est(self, t: float) -> Estimate:
+        return Estimate(t, self.phase, float(self.kz.x[0]), float(self.kz.x[1]),
+                        float(self.kp.x[0]), float(self.kp.x[1]), self.hop)

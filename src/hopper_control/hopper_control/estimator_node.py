@@ -1,0 +1,63 @@
+"""``ros2 run hopper_control estimator``: /hopper/sensors -> /hopper/state, /hopper/events."""
+
+from __future__ import annotations
+
+import rclpy
+from hopper_msgs.msg import HopperState, LegSensors, PhaseEvent
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from hopper_control.estimator import EstimatorConfig, PhaseEstimator
+from hopper_sim.node_params import ParameterError, declare, declare_model, fail
+from hopper_sim.ros_convert import from_stamp
+
+QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class Estimator(Node):
+    def __init__(self) -> None:
+        super().__init__("estimator")
+        try:
+            params = declare_model(self)
+            cfg = EstimatorConfig(
+                min_dwell=declare(self, "min_dwell", 0.02, "shortest phase [s]", 0.0, 1.0),
+                z_noise=declare(self, "z_noise", 10e-6, "z measurement sigma [m]", 1e-9, 0.1))
+        except ParameterError as exc:
+            fail(self, exc)
+        self.core = PhaseEstimator(params, cfg)
+        self.pub_state = self.create_publisher(HopperState, "/hopper/state", QOS)
+        self.pub_event = self.create_publisher(PhaseEvent, "/hopper/events", QOS)
+        self.create_subscription(LegSensors, "/hopper/sensors", self.on_sensors, QOS)
+
+    def on_sensors(self, msg: LegSensors) -> None:
+        """Sensor sample -> filtered state and phase events, stamped with the sample's time."""
+        t = from_stamp(msg.header.stamp)
+        if self.core.t_prev is not None and t < self.core.t_prev:
+            self.get_logger().warning("sensor time went backwards: estimator reset")
+            self.core.reset()
+        est, events = self.core.update(t, msg.body_height, msg.actuator_length,
+                                       msg.motor_torque)
+        for kind, e in events:
+            ev = PhaseEvent(event=int(kind), hop=e.hop, body_height=e.z, body_velocity=e.zdot,
+                            actuator_velocity=e.pdot)
+            ev.header = msg.header
+            self.pub_event.publish(ev)
+        out = HopperState(phase=int(est.phase), body_height=est.z, body_velocity=est.zdot,
+                          actuator_length=est.p, actuator_velocity=est.pdot, hop=est.hop)
+        out.header = msg.header
+        self.pub_state.publish(out)
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Estimator()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,41 @@
+"""The main job through real processes: the graph hops and the launcher reports it."""
+
+import os
+import subprocess
+import sys
+
+from graph_harness import unique_domain
+
+
+def test_run_hops_through_the_graph_and_stops_cleanly(tmp_path):
+    domain = unique_domain()
+    try:
+        out = subprocess.run(
+            [sys.executable, "-m", "hopper_bringup.cli", "run", "--duration", "4",
+             "--domain", str(domain), "--wall-limit", "300"],
+            capture_output=True, text=True, timeout=400,
+            env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    finally:
+        os.unlink(f"/tmp/hopper-domain-{domain}.lock")
+    assert out.returncode == 0, out.stdout + out.stderr
+    hops = [ln for ln in out.stdout.splitlines() if ln.startswith("hop ")]
+    assert len(hops) >= 6, out.stdout
+    # steady hopping around the in-process simulator's operating point (apex about 0.11 m)
+    apex = [float(ln.split("apex")[1].split("m")[0]) for ln in hops[-3:]]
+    assert all(0.08 < a < 0.14 for a in apex), hops
+    assert "summary:" in out.stdout
+
+
+def test_bad_controller_parameter_fails_with_its_name(tmp_path):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("controller:\n  ros__parameters:\n    taubar: 2.5\n")
+    domain = unique_domain()
+    try:
+        out = subprocess.run(
+            [sys.executable, "-m", "hopper_bringup.cli", "run", "--duration", "2", "--params",
+             str(cfg), "--domain", str(domain), "--wall-limit", "60"],
+            capture_output=True, text=True, timeout=120)
+    finally:
+        os.unlink(f"/tmp/hopper-domain-{domain}.lock")
+    assert out.returncode == 1
+    assert "controller" in out.stderr and "taubar = 2.5: allowed range is [0, 1.78)" in out.stderr

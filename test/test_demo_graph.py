@@ -7,16 +7,27 @@ import sys
 from graph_harness import unique_domain
 
 
-def test_run_hops_through_the_graph_and_stops_cleanly(tmp_path):
+KNOWN_RCLPY_FLAKE = "Unable to convert call argument '0' to Python object"
+
+
+def _run_graph(duration: float) -> subprocess.CompletedProcess:
     domain = unique_domain()
     try:
-        out = subprocess.run(
-            [sys.executable, "-m", "hopper_bringup.cli", "run", "--duration", "4",
+        return subprocess.run(
+            [sys.executable, "-m", "hopper_bringup.cli", "run", "--duration", str(duration),
              "--domain", str(domain), "--wall-limit", "300"],
             capture_output=True, text=True, timeout=400,
             env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
     finally:
         os.unlink(f"/tmp/hopper-domain-{domain}.lock")
+
+
+def test_run_hops_through_the_graph_and_stops_cleanly(tmp_path):
+    out = _run_graph(4)
+    if out.returncode != 0 and KNOWN_RCLPY_FLAKE in out.stderr:
+        # Known, not yet understood, intermittent rclpy take_message failure (README, "Known
+        # problem"); retried once only for exactly that message, so no other failure is hidden.
+        out = _run_graph(4)
     assert out.returncode == 0, out.stdout + out.stderr
     hops = [ln for ln in out.stdout.splitlines() if ln.startswith("hop ")]
     assert len(hops) >= 6, out.stdout

@@ -451,14 +451,86 @@ class HybridSimulator:
         if duration < 0 or not math.isfinite(duration):
             raise ModelError(f"cannot advance by {duration} s")
         new_events: list[Event] = []
-        n_sub = max(1, math.ceil(duration / self.max_step - 1e-9))
-        h_sub = duration / n_sub
         t_end = self.t + duration
-        for k in range(n_sub):
-            self._advance_piece(h_sub if k < n_sub - 1 else t_end - self.t, new_events)
+        if duration <= self.max_step:
+            self._advance_piece(duration, new_events)
+        else:
+            self._advance_long(t_end, new_events)
         self.t = t_end
         self.events.extend(new_events)
         return new_events
+
+    SEGMENT_STEPS = 48  # grid steps of max_step in one precomputed segment table
+
+    def _segment_table(self, mode: _Mode) -> tuple[np.ndarray, ...]:
+        """Per mode: Phi^k, the guards and their rates at every grid point k = 1..N, and the
+        cumulative Van Loan matrices of the two power integrals over k steps."""
+        tab = mode.phi_cache.get("segment")
+        if tab is not None:
+            return tab
+        h, n_steps, G = self.max_step, self.SEGMENT_STEPS, mode.guards
+        big, w, n = self._step_data(mode, h)
+        phi = big[:NY]
+        powers = [phi]
+        for _ in range(n_steps - 1):
+            powers.append(phi @ powers[-1])
+        P = np.array(powers)  # P[k] = Phi^(k+1)
+        GA = G @ mode.A
+        GP = np.einsum("ij,kjl->kil", G, P).reshape(n_steps * len(G), NY)
+        GAP = np.einsum("ij,kjl->kil", GA, P).reshape(n_steps * len(G), NY)
+        w2 = w.reshape(2, NY, NY)
+        prev = [np.eye(NY)] + powers[:-1]  # Phi^i for i = 0..N-1
+        terms = np.array([[pi.T @ w2[j] @ pi for j in range(2)] for pi in prev])
+        C = np.cumsum(terms, axis=0)  # C[k-1]: integral over k full steps, as y0^T C y0
+        tab = (P, GP, GAP, GA, C)
+        mode.phi_cache["segment"] = tab
+        return tab
+
+    def _advance_long(self, t_end: float, out: list[Event]) -> None:
+        """Jump over whole runs of grid steps in which no guard comes near zero (one product
+        per run from the segment table); refine the step that holds an event exactly."""
+        h = self.max_step
+        same_instant = 0
+        while True:
+            remaining = t_end - self.t
+            if remaining <= 1e-15:
+                return
+            mode = self._mode
+            assert mode is not None
+            y0 = self.y
+            m = min(int(remaining / h * (1 + 1e-12)), self.SEGMENT_STEPS)
+            if m == 0:
+                t_hit = self._series_piece(remaining, out)
+                if t_hit is not None:
+                    same_instant = same_instant + 1 if t_hit <= 1e-12 else 0
+                    if same_instant > _ZENO_LIMIT:
+                        raise ModelError(f"event storm at t = {self.t:.9f} s in {mode.key}")
+                continue
+            P, GP, GAP, GA, C = self._segment_table(mode)
+            n = len(mode.guards)
+            g = (GP[:m * n] @ y0).reshape(m, n)
+            d = (GAP[:m * n] @ y0).reshape(m, n)
+            g0, d0 = mode.guards @ y0, GA @ y0
+            s0 = self._start_signs(g0, d0, mode, y0)
+            sd = s0 * d
+            sd_prev = np.vstack([s0 * d0, sd[:-1]])
+            bad = ((s0 * g) <= 0) | ((sd_prev < 0) & (sd > 0)) | (np.abs(g) <= _NEAR_ZERO)
+            rows = bad.any(axis=1)
+            k = int(np.argmax(rows)) if rows.any() else m  # clean full steps
+            if k > 0:
+                y1 = P[k - 1] @ y0
+                q = (C[k - 1].reshape(2 * NY, NY) @ y0).reshape(2, NY) @ y0
+                self._book(mode, y0, y1, float(q[0]), float(q[1]))
+                self.y = y1
+                self.t += k * h
+            if k < m:
+                t_hit = self._series_piece(h, out)
+                if t_hit is not None:
+                    same_instant = same_instant + 1 if t_hit <= 1e-12 else 0
+                    if same_instant > _ZENO_LIMIT:
+                        raise ModelError(f"event storm at t = {self.t:.9f} s in {mode.key}")
+                else:
+                    same_instant = 0
 
     def _advance_piece(self, h: float, out: list[Event]) -> None:
         """Advance by ``h <= max_step``: one cached product when no guard is near, otherwise the

@@ -5,7 +5,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hopper_sim.model import Phase, saturate
+import numpy as np
+
+from hopper_sim.hybrid import HybridSimulator, TorqueLaw
+from hopper_sim.model import Phase, State, saturate
 from hopper_sim.params import HopperParams
 
 LAWS = ("paper", "raibert", "height")
@@ -21,7 +24,7 @@ class LawConfig:
     raibert_kp: float = 400.0  # Nm/m, high-gain servo of the step
     raibert_kd: float = 20.0   # Nm s/m
     target_apex: float = 0.10  # m above l0 (height)
-    height_gain: float = 4.0   # Nm per m of apex error, per hop (height)
+    height_gain: float = 0.5   # integral gain on the apex error, per hop (height)
 
     def validate(self, params: HopperParams) -> None:
         if self.law not in LAWS:
@@ -35,6 +38,41 @@ class LawConfig:
             raise ValueError(f"target_apex = {self.target_apex}: allowed range is [0, 0.5] m")
 
 
+class HeightMap:
+    """One hop of the exact model, predicted from the current apex state for a grid of stance
+    torque levels and inverted per hop: the paper's problem statement (drive the hop-to-hop
+    map to a chosen fixed point), solved one step ahead with the model."""
+
+    def __init__(self, params: HopperParams, kp: float, kd: float, n_tau: int = 12) -> None:
+        self.params = params
+        self.taus = np.linspace(0.0, 0.97 * params.tau_hat, n_tau)
+        self.sims = [HybridSimulator(params, TorqueLaw.paper(params, tb, kp, kd,
+                                                             p_ref=params.p_min))
+                     for tb in self.taus]
+
+    def _one_hop(self, sim: HybridSimulator, x: State) -> float:
+        prm = self.params
+        sim.reset(x)
+        lifted = False
+        while sim.t < 1.5:
+            for ev in sim.advance(0.02):
+                if ev.kind == "liftoff":
+                    lifted = True
+                elif ev.kind == "apex" and lifted:
+                    return ev.after.z - prm.l0
+        return 0.0
+
+    def predict(self, x: State) -> np.ndarray:
+        """Next apex above l0 [m] for every torque level of the grid, from apex state ``x``."""
+        prm = self.params
+        x = State(max(x.z, prm.l0 + 1e-6), 0.0, max(x.p, prm.p_min), x.pdot)
+        return np.maximum.accumulate([self._one_hop(sim, x) for sim in self.sims])
+
+    def taubar_for(self, x: State, desired: float) -> float:
+        """Stance torque level whose next apex is ``desired`` [m above l0] from apex ``x``."""
+        return float(np.interp(desired, self.predict(x), self.taus))
+
+
 class TorqueController:
     """Feed it estimates and events; it returns a torque inside eq. 3, always finite."""
 
@@ -43,16 +81,23 @@ class TorqueController:
         self.params, self.cfg = params, cfg
         self.taubar = cfg.taubar
         self.after_bottom = False
+        self.bias = 0.0  # m, integral correction of the map's target (model mismatch)
+        self.height_map = HeightMap(params, cfg.kp, cfg.kd) if cfg.law == "height" else None
 
-    def on_event(self, kind: str, apex_above_l0: float | None = None) -> None:
+    def on_event(self, kind: str, apex_above_l0: float | None = None,
+                 state: State | None = None) -> None:
         if kind == "BOTTOM":
             self.after_bottom = True
         elif kind == "LIFTOFF":
             self.after_bottom = False
-        elif kind == "APEX" and self.cfg.law == "height" and apex_above_l0 is not None:
+        elif kind == "APEX" and self.cfg.law == "height" and state is not None:
+            apex_above_l0 = state.z - self.params.l0
+            if self.height_map is None:
+                self.height_map = HeightMap(self.params, self.cfg.kp, self.cfg.kd)
             err = self.cfg.target_apex - apex_above_l0
-            self.taubar = min(max(self.taubar + self.cfg.height_gain * err, 0.0),
-                              0.95 * self.params.tau_hat)
+            self.bias = float(np.clip(self.bias + self.cfg.height_gain * err, -0.05, 0.05))
+            tau = self.height_map.taubar_for(state, self.cfg.target_apex + self.bias)
+            self.taubar = min(max(tau, 0.0), 0.97 * self.params.tau_hat)
 
     def torque(self, phase: Phase, p: float, pdot: float) -> float:
         prm, c = self.params, self.cfg

@@ -29,8 +29,8 @@ def node_commands(params_file: Path, controller: str, seed: int) -> list[tuple[s
         args = [str(executable(pkg, exe)), "--ros-args", "--params-file", str(params_file)]
         if exe == "plant":
             args += ["-p", f"seed:={seed}"]
-        else:
-            args += ["-p", "use_sim_time:=true"]
+        # estimator and controller work on the samples' stamps, not on a clock: no /clock
+        # subscription (use_sim_time) in the hot loop
         if exe == "controller":
             args += ["-p", f"law:={controller}"]
         cmds.append((exe, args))

@@ -14,7 +14,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from hopper_control.laws import LawConfig, TorqueController
 from hopper_sim.model import Phase
 from hopper_sim.node_params import ParameterError, declare, declare_model, fail
-from hopper_sim.ros_convert import from_stamp
+from hopper_sim.ros_convert import from_stamp, to_stamp
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 EVENT_NAMES = {PhaseEvent.TOUCHDOWN: "TOUCHDOWN", PhaseEvent.BOTTOM: "BOTTOM",
@@ -101,7 +101,8 @@ class Controller(Node):
         """No state for longer than state_timeout: command zero torque (the plant limits too)."""
         if time.monotonic() - self.last_state > self.timeout:
             cmd = TorqueCommand(torque=0.0)
-            cmd.header.stamp = self.get_clock().now().to_msg()  # /clock time with use_sim_time
+            # best guess of the plant's time: last sample stamp plus the wall time since
+            cmd.header.stamp = to_stamp((self.t_prev or 0.0) + time.monotonic() - self.last_state)
             self.pub_cmd.publish(cmd)
             self.get_logger().warning("no state: zero torque", throttle_duration_sec=2.0)
 

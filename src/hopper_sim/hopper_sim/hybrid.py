@@ -19,9 +19,9 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.optimize import brentq
 
 from hopper_sim import model
+from hopper_sim._kernel import advance_mode
 from hopper_sim.model import ModelError, Phase, State
 from hopper_sim.params import HopperParams
 
@@ -136,6 +136,7 @@ class HybridSimulator:
         self.params = params
         self.law = law if law is not None else TorqueLaw.held()
         self._modes: dict[tuple, _Mode] = {}
+        self._piece_mats: dict[Phase, np.ndarray] = {}
         th, wh, r = params.tau_hat, params.omega_hat, params.r
         slope = _e(PD) * (-th / (wh * r))
         self._limit_pieces = {
@@ -276,20 +277,24 @@ class HybridSimulator:
                      hold[0] if 0 in held else None, hold[1] if 1 in held else None,
                      q_motor, q_damp)
 
+    _PIECES = ("law", "hi_flat", "hi_slope", "lo_flat", "lo_slope")
+
     def _applied_piece(self, phase: Phase, y: np.ndarray) -> list[str]:
         """Pieces of clip(law, lo, hi) that give the applied torque at ``y`` (ties: several)."""
-        vals = {name: float(vec @ y) for name, vec in self._limit_pieces.items()}
-        law = float(self.law.vector(phase) @ y)
-        hi = min(vals["hi_flat"], vals["hi_slope"])
-        lo = max(vals["lo_flat"], vals["lo_slope"])
+        mat = self._piece_mats.get(phase)
+        if mat is None:
+            mat = np.vstack([self._piece_vector(phase, name) for name in self._PIECES])
+            self._piece_mats[phase] = mat
+        law, hf, hs, lf, ls = (mat @ y).tolist()
+        hi = hf if hf < hs else hs
+        lo = lf if lf > ls else ls
         applied = min(max(law, lo), hi)
         tol = 1e-12 * max(1.0, abs(applied))
         names = ["law"] if abs(law - applied) <= tol else []
-        for name in ("hi_flat", "hi_slope", "lo_flat", "lo_slope"):
-            if abs(vals[name] - applied) <= tol and (
-                    (name.startswith("hi") and abs(hi - applied) <= tol)
-                    or (name.startswith("lo") and abs(lo - applied) <= tol)):
-                names.append(name)
+        if abs(hi - applied) <= tol:
+            names += [n for n, v in (("hi_flat", hf), ("hi_slope", hs)) if abs(v - applied) <= tol]
+        if abs(lo - applied) <= tol:
+            names += [n for n, v in (("lo_flat", lf), ("lo_slope", ls)) if abs(v - applied) <= tol]
         return names
 
     def _select_mode(self) -> _Mode:
@@ -315,6 +320,8 @@ class HybridSimulator:
         else:
             cp_opts = [STUCK, 1, -1]
         pieces = self._applied_piece(phase, y)
+        if len(cz_opts) == 1 and len(cp_opts) == 1 and len(pieces) == 1:
+            return self._mode_for(phase, cz_opts[0], cp_opts[0], pieces[0])  # no choice to make
         first = None
         for cz in cz_opts:
             for cp in cp_opts:
@@ -352,9 +359,10 @@ class HybridSimulator:
         elif abs(y[PD]) <= 1e-12 and (fp_mag > 0 or abs(y[P] - self.params.p_min) <= 1e-12):
             if ydot[PD] * cp <= 0:
                 return False
-        # the torque piece must stay the applied one a moment later
-        ahead = y + 1e-6 * ydot
-        return piece in self._applied_piece(phase, ahead) or len(self._applied_piece(phase, y)) == 1
+        # the torque piece must stay the applied one a moment later (only asked on a tie)
+        if len(self._applied_piece(phase, y)) == 1:
+            return True
+        return piece in self._applied_piece(phase, y + 1e-6 * ydot)
 
     # -- propagation ----------------------------------------------------------------------------
     def _step_data(self, mode: _Mode, h: float) -> tuple[np.ndarray, np.ndarray, int]:
@@ -392,32 +400,6 @@ class HybridSimulator:
         mode.guard_series = np.vstack([mode.guards @ t for t in terms])
         mode.order = len(terms)
 
-    def _taylor(self, mode: _Mode, y0: np.ndarray, t_max: float) -> np.ndarray:
-        """Rows V[k] = A^k y0 / k!, so that y(t) = sum_k t^k V[k] on [0, t_max]."""
-        if mode.series is None:
-            self._prepare_series(mode)
-        assert mode.series is not None
-        return (mode.series @ y0).reshape(mode.order, NY)
-
-    @staticmethod
-    def _horner(coef: np.ndarray, t: float) -> float:
-        acc = 0.0
-        for c in coef[::-1]:
-            acc = acc * t + c
-        return float(acc)
-
-    def _account_series(self, mode: _Mode, V: np.ndarray, t: float) -> np.ndarray:
-        """Ledger over [0, t] of a piece given by its series; returns y(t)."""
-        powers = t ** np.arange(len(V))
-        y1 = powers @ V
-        n = len(V)
-        jk = np.add.outer(np.arange(n), np.arange(n)) + 1
-        weights = t ** jk / jk
-        work = float(np.sum((V @ mode.q_motor @ V.T) * weights))
-        damp = float(np.sum((V @ mode.q_damp @ V.T) * weights))
-        self._book(mode, V[0], y1, work, damp)
-        return y1
-
     def _book(self, mode: _Mode, y0: np.ndarray, y1: np.ndarray, work: float,
               damp: float) -> None:
         led = self.ledger
@@ -433,18 +415,7 @@ class HybridSimulator:
         if phase == Phase.STANCE:
             self.stance_motor_work += work
 
-    @staticmethod
-    def _start_signs(g0: np.ndarray, d0: np.ndarray, mode: _Mode, y: np.ndarray) -> np.ndarray:
-        s = np.sign(g0)
-        # a guard within ~0.1 ns of its zero is at its zero (events are located to 1e-13 s)
-        small = np.abs(g0) <= _NEAR_ZERO + _NEAR_T * np.abs(d0)
-        if np.any(small):
-            d2 = mode.guards @ (mode.A @ (mode.A @ y))
-            for i in np.flatnonzero(small):
-                s[i] = np.sign(d0[i]) if abs(d0[i]) > 1e-12 else np.sign(d2[i])
-        return s
-
-    max_step = 0.01  # s; longest piece integrated in one go (bounds grazing and series length)
+    max_step = 0.01  # s; grid step (bounds grazing between grid points and the series length)
 
     def advance(self, duration: float) -> list[Event]:
         """Integrate exactly for ``duration`` seconds; returns the events on the way."""
@@ -487,54 +458,32 @@ class HybridSimulator:
         return tab
 
     def _advance_long(self, t_end: float, out: list[Event]) -> None:
-        """Jump over whole runs of grid steps in which no guard comes near zero (one product
-        per run from the segment table); refine the step that holds an event exactly."""
-        h = self.max_step
+        """Advance to ``t_end`` mode by mode with the compiled kernel: it jumps over runs of grid
+        steps in which no guard comes near zero and locates the first event exactly."""
         same_instant = 0
         while True:
-            remaining = t_end - self.t
-            if remaining <= 1e-15:
-                return
             mode = self._mode
             assert mode is not None
-            y0 = self.y
-            m = min(int(remaining / h * (1 + 1e-12)), self.SEGMENT_STEPS)
-            if m == 0:
-                t_hit = self._series_piece(remaining, out)
-                if t_hit is not None:
-                    same_instant = same_instant + 1 if t_hit <= 1e-12 else 0
-                    if same_instant > _ZENO_LIMIT:
-                        raise ModelError(f"event storm at t = {self.t:.9f} s in {mode.key}")
-                continue
-            P, GP, GAP, GA, C = self._segment_table(mode)
-            n = len(mode.guards)
-            g = (GP[:m * n] @ y0).reshape(m, n)
-            d = (GAP[:m * n] @ y0).reshape(m, n)
-            g0, d0 = mode.guards @ y0, GA @ y0
-            s0 = self._start_signs(g0, d0, mode, y0)
-            sd = s0 * d
-            sd_prev = np.vstack([s0 * d0, sd[:-1]])
-            bad = ((s0 * g) <= 0) | ((sd_prev < 0) & (sd > 0)) | (np.abs(g) <= _NEAR_ZERO)
-            rows = bad.any(axis=1)
-            k = int(np.argmax(rows)) if rows.any() else m  # clean full steps
-            if k > 0:
-                y1 = P[k - 1] @ y0
-                q = (C[k - 1].reshape(2 * NY, NY) @ y0).reshape(2, NY) @ y0
-                self._book(mode, y0, y1, float(q[0]), float(q[1]))
-                self.y = y1
-                self.t += k * h
-            if k < m:
-                t_hit = self._series_piece(h, out)
-                if t_hit is not None:
-                    same_instant = same_instant + 1 if t_hit <= 1e-12 else 0
-                    if same_instant > _ZENO_LIMIT:
-                        raise ModelError(f"event storm at t = {self.t:.9f} s in {mode.key}")
-                else:
-                    same_instant = 0
+            P, GP, GAP, _GA, C = self._segment_table(mode)
+            if mode.series is None:
+                self._prepare_series(mode)
+            event, t, y, work, damp, hits = advance_mode(
+                self.y, self.t, t_end, self.max_step, P, GP, GAP, C, mode.series,
+                mode.guard_series, mode.q_motor, mode.q_damp)
+            self._book(mode, self.y, y, float(work), float(damp))
+            dt = t - self.t
+            self.y, self.t = y, t
+            if not event:
+                return
+            same_instant = same_instant + 1 if dt <= 1e-12 else 0
+            if same_instant > _ZENO_LIMIT:
+                raise ModelError(f"event storm at t = {self.t:.9f} s in mode {mode.key}")
+            out.extend(self._handle(mode, [int(i) for i in np.flatnonzero(hits)]))
+            self._mode = self._select_mode()
 
     def _advance_piece(self, h: float, out: list[Event]) -> None:
         """Advance by ``h <= max_step``: one cached product when no guard is near, otherwise the
-        exact series with event location, event after event."""
+        compiled kernel with exact event location."""
         mode = self._mode
         assert mode is not None
         y0 = self.y
@@ -546,47 +495,7 @@ class HybridSimulator:
             self.y = r[:NY]
             self.t += h
             return
-        remaining = h
-        same_instant = 0
-        while remaining > 0:
-            t_hit = self._series_piece(remaining, out)
-            if t_hit is None:
-                return
-            remaining -= t_hit
-            same_instant = same_instant + 1 if t_hit <= 1e-12 else 0
-            if same_instant > _ZENO_LIMIT:
-                raise ModelError(f"event storm at t = {self.t:.9f} s in mode {self.mode_key}")
-
-    def _series_piece(self, h: float, out: list[Event]) -> float | None:
-        """Advance up to ``h`` through the series; None when done, else the time of the event
-        that was handled."""
-        mode = self._mode
-        assert mode is not None
-        y0 = self.y
-        V = self._taylor(mode, y0, h)
-        n = len(mode.guards)
-        assert mode.guard_series is not None
-        coef = (mode.guard_series @ y0).reshape(mode.order, n)
-        dcoef = coef[1:] * np.arange(1, mode.order)[:, None]
-        powers = h ** np.arange(mode.order)
-        g0, g1 = coef[0], powers @ coef
-        d0, d1 = dcoef[0], powers[:-1] @ dcoef
-        s0 = self._start_signs(g0, d0, mode, y0)
-        crossed = s0 * g1 < 0
-        grazing = (s0 * d0 < 0) & (s0 * d1 > 0) & ~crossed
-        t_hit = None
-        which: list[int] = []
-        if crossed.any() or grazing.any():
-            t_hit, which = self._locate(mode, y0, s0, crossed, grazing, h)
-        if t_hit is None:
-            self.y = self._account_series(mode, V, h)
-            self.t += h
-            return None
-        self.y = self._account_series(mode, V, t_hit)
-        self.t += t_hit
-        out.extend(self._handle(mode, which))
-        self._mode = self._select_mode()
-        return t_hit
+        self._advance_long(self.t + h, out)
 
     @staticmethod
     def _clean(v: list[float], n: int) -> bool:
@@ -597,37 +506,6 @@ class HybridSimulator:
                     g0 * d0 < 0 and g0 * d1 > 0):
                 return False
         return True
-
-    def _locate(self, mode: _Mode, y0: np.ndarray, s0: np.ndarray, crossed: np.ndarray,
-                grazing: np.ndarray, h: float) -> tuple[float | None, list[int]]:
-        """Earliest guard zero in (0, h] from the exact solution's series."""
-        if mode.series is None:
-            self._prepare_series(mode)
-        assert mode.guard_series is not None
-        n = len(mode.guards)
-        coef = (mode.guard_series @ y0).reshape(mode.order, n)  # guard i: sum_k t^k coef[k, i]
-        times: list[tuple[float, int]] = []
-        for i in np.flatnonzero(crossed | grazing):
-            c = coef[:, i]
-            sign0 = float(s0[i])
-            t_hi = h
-            if grazing[i]:
-                dc = c[1:] * np.arange(1, len(c))
-                try:
-                    t_hi = brentq(lambda t, dc=dc: self._horner(dc, t), 0.0, h, xtol=EVENT_TOL_T)
-                except ValueError:
-                    continue
-                if sign0 * self._horner(c, t_hi) >= 0:
-                    continue
-
-            def f(t: float, c: np.ndarray = c, sign0: float = sign0) -> float:
-                return sign0 * 1e-300 if t <= 0.0 else self._horner(c, t)
-
-            times.append((brentq(f, 0.0, t_hi, xtol=EVENT_TOL_T, rtol=1e-15), int(i)))
-        if not times:
-            return None, []
-        t_first = min(t for t, _ in times)
-        return t_first, [i for t, i in times if t <= t_first + 1e-12]
 
     def _handle(self, mode: _Mode, which: list[int]) -> list[Event]:
         prm = self.params

@@ -1,0 +1,71 @@
+"""Transport baseline: a ring of N rclpy processes passing std_msgs/Float64 (RELIABLE, depth 10).
+
+Run as ``python bench/ring.py N SECONDS``: prints hops (one-way messages) per second of the ring.
+Process 0 starts the ring and counts laps; process i forwards /ring/i to /ring/i+1.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+
+def member(i: int, n: int, seconds: float) -> None:
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+
+    rclpy.init()
+    node = rclpy.create_node(f"ring_{i}")
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(Float64, f"/ring/m{(i + 1) % n}", qos)
+    laps = [0]
+    start = [None]
+
+    def on_msg(m: Float64) -> None:
+        if i == 0:
+            laps[0] += 1
+            if start[0] is None:
+                start[0] = time.monotonic()
+                laps[0] = 0
+        pub.publish(m)
+
+    node.create_subscription(Float64, f"/ring/m{i}", on_msg, qos)
+    if i == 0:
+        while node.count_subscribers("/ring/m1") == 0 or node.count_publishers("/ring/m0") == 0:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        time.sleep(0.5)
+        pub.publish(Float64(data=1.0))
+        end = time.monotonic() + seconds + 1.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        elapsed = time.monotonic() - (start[0] or end)
+        print(f"{laps[0] / elapsed:.0f}")
+    else:
+        end = time.monotonic() + seconds + 5.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def ring_rate(n: int, seconds: float, domain: int) -> float:
+    """Laps per second of an n-process ring (each lap is n one-way messages)."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    others = [subprocess.Popen([sys.executable, __file__, "member", str(i), str(n), str(seconds)],
+                               env=env) for i in range(1, n)]
+    out = subprocess.run([sys.executable, __file__, "member", "0", str(n), str(seconds)],
+                         env=env, capture_output=True, text=True, timeout=seconds + 60)
+    for p in others:
+        p.kill()
+        p.wait()
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+if __name__ == "__main__":
+    if sys.argv[1] == "member":
+        member(int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]))
+    else:
+        print(ring_rate(int(sys.argv[1]), float(sys.argv[2]), 77))

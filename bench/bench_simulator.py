@@ -20,10 +20,12 @@ DURATION = 60.0
 def main() -> None:
     prm, g = HopperParams(), PaperGains()
     x0 = State(0.70, 0.0, prm.p_min, 0.0)
-    t0 = time.perf_counter()
-    ref = simulate_reference(prm, x0, DURATION, paper_torque(prm, g.taubar, g.kp, g.kd),
-                             rtol=1e-9)
-    t_ref = time.perf_counter() - t0
+    t_ref = float("inf")
+    for _ in range(2):  # best of 2 for the baseline too: both sides get the quiet moment
+        t0 = time.perf_counter()
+        ref = simulate_reference(prm, x0, DURATION, paper_torque(prm, g.taubar, g.kp, g.kd),
+                                 rtol=1e-9)
+        t_ref = min(t_ref, time.perf_counter() - t0)
     best = float("inf")
     for _ in range(3):
         sim = HybridSimulator(prm, TorqueLaw.paper(prm, g.taubar, g.kp, g.kd, p_ref=prm.p_min))
@@ -36,7 +38,8 @@ def main() -> None:
     n = min(len(apex_ref), len(apex_sim))
     diff = max(abs(a - b) for a, b in zip(apex_ref[:n], apex_sim[:n]))
     print(f"simulated {DURATION:.0f} s, {sim.hops} hops, {len(sim.events)} events")
-    print(f"solve_ivp RK45 rtol 1e-9 baseline: {t_ref:.3f} s wall ({ref.rhs_calls} rhs calls)")
+    print(f"solve_ivp RK45 rtol 1e-9 baseline: {t_ref:.3f} s wall, best of 2 "
+          f"({ref.rhs_calls} rhs calls)")
     print(f"hopper_sim exact simulator:        {best:.4f} s wall (best of 3)")
     print(f"speed ratio: {t_ref / best:.1f}x (target >= 100x)")
     print(f"largest apex-height difference over {n} apexes: {diff:.2e} m (target <= 1e-5 m)")

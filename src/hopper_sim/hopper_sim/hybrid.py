@@ -137,6 +137,7 @@ class HybridSimulator:
         self.law = law if law is not None else TorqueLaw.held()
         self._modes: dict[tuple, _Mode] = {}
         self._piece_mats: dict[Phase, np.ndarray] = {}
+        self._friction = {ph: model.friction_magnitudes(ph, params) for ph in Phase}
         th, wh, r = params.tau_hat, params.omega_hat, params.r
         slope = _e(PD) * (-th / (wh * r))
         self._limit_pieces = {
@@ -185,7 +186,7 @@ class HybridSimulator:
     # -- observation ----------------------------------------------------------------------------
     @property
     def state(self) -> State:
-        return State.from_array(self.y[:4])
+        return State(*self.y[:4].tolist())
 
     def energy(self) -> float:
         return model.total_energy(self.state, self.phase, self.params)
@@ -300,23 +301,23 @@ class HybridSimulator:
     def _select_mode(self) -> _Mode:
         """The mode that is consistent at the current state (ties resolved by looking ahead)."""
         y, phase, prm = self.y, self.phase, self.params
-        fz_mag, fp_mag = model.friction_magnitudes(phase, prm)
+        fz_mag, fp_mag = self._friction[phase]
+        z, zd, p, pd = y[:4].tolist()
         vtol = 1e-12
         if fz_mag == 0:
             cz_opts = [1]
-        elif abs(y[ZD]) > vtol:
-            cz_opts = [int(np.sign(y[ZD]))]
+        elif abs(zd) > vtol:
+            cz_opts = [1 if zd > 0 else -1]
         else:
             cz_opts = [STUCK, 1, -1]
-        if phase == Phase.STANCE and abs(y[Z] - prm.l0) <= 1e-12 and y[ZD] == 0.0:
+        if phase == Phase.STANCE and abs(z - prm.l0) <= 1e-12 and zd == 0.0:
             cz_opts = [LOCK, *cz_opts]
-        at_stop = abs(y[P] - prm.p_min) <= 1e-12 and y[PD] <= vtol
-        if at_stop:
+        if abs(p - prm.p_min) <= 1e-12 and pd <= vtol:
             cp_opts = [STOP, 1]
         elif fp_mag == 0:
             cp_opts = [1]
-        elif abs(y[PD]) > vtol:
-            cp_opts = [int(np.sign(y[PD]))]
+        elif abs(pd) > vtol:
+            cp_opts = [1 if pd > 0 else -1]
         else:
             cp_opts = [STUCK, 1, -1]
         pieces = self._applied_piece(phase, y)
@@ -407,7 +408,7 @@ class HybridSimulator:
         led.screw_loss += (1.0 - self.params.eta) * work
         led.damping_loss += damp
         phase, cz, cp, _ = mode.key
-        fz_mag, fp_mag = model.friction_magnitudes(phase, self.params)
+        fz_mag, fp_mag = self._friction[phase]
         if cz in (1, -1):
             led.friction_loss += fz_mag * cz * float(y1[Z] - y0[Z])
         if cp in (1, -1):
@@ -478,7 +479,7 @@ class HybridSimulator:
             same_instant = same_instant + 1 if dt <= 1e-12 else 0
             if same_instant > _ZENO_LIMIT:
                 raise ModelError(f"event storm at t = {self.t:.9f} s in mode {mode.key}")
-            out.extend(self._handle(mode, [int(i) for i in np.flatnonzero(hits)]))
+            out.extend(self._handle(mode, hits.nonzero()[0].tolist()))
             self._mode = self._select_mode()
 
     def _advance_piece(self, h: float, out: list[Event]) -> None:

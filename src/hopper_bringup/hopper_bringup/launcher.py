@@ -49,19 +49,21 @@ def run(args: argparse.Namespace) -> int:
                                                             "LOCALHOST"))
     logdir = Path(tempfile.mkdtemp(prefix="hopper-run-"))
     procs: dict[str, subprocess.Popen] = {}
+    rows: list = []
+    failed = None
+    listener = _Listener(env, rows)  # listening before the graph starts: no hop is missed
     for name, cmd in node_commands(cfg, args.controller, args.seed):
         log = open(logdir / f"{name}.log", "wb")
         procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                        start_new_session=True)
     print(f"hopper run: plant sim, controller {args.controller}, {args.duration} s of simulated "
           f"time, domain {args.domain}, config {cfg} (logs: {logdir})", flush=True)
-    rows: list = []
-    failed = None
     try:
-        failed = _watch(args, env, procs, rows)
+        failed = listener.watch(args, procs)
     except KeyboardInterrupt:
         print("\nhopper run: interrupted", flush=True)
     finally:
+        listener.close()
         codes = _stop(procs)
     for name, code in codes.items():
         if code not in (0, -signal.SIGINT) and failed is None:
@@ -75,49 +77,62 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _watch(args, env, procs, rows) -> str | None:  # noqa: ANN001
-    os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"],
-                      ROS_AUTOMATIC_DISCOVERY_RANGE=env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
-    import rclpy
-    from hopper_msgs.msg import HopSummary
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rosgraph_msgs.msg import Clock
+class _Listener:
+    """The launcher's own node: per-hop lines from /hopper/hop_summary, progress from /clock."""
 
-    rclpy.init()
-    node = rclpy.create_node("hopper_run")
-    now = [0.0]
-    qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+    def __init__(self, env: dict[str, str], rows: list) -> None:
+        os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"],
+                          ROS_AUTOMATIC_DISCOVERY_RANGE=env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
+        import rclpy
+        from hopper_msgs.msg import HopSummary
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
 
-    def on_hop(m: HopSummary) -> None:
-        rows.append(m)
+        self.rclpy = rclpy
+        rclpy.init()
+        self.node = rclpy.create_node("hopper_run")
+        self.now = 0.0
+        self.rows = rows
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_subscription(HopSummary, "/hopper/hop_summary", self.on_hop, qos)
+        self.node.create_subscription(Clock, "/clock", self.on_clock, 10)
+
+    def on_hop(self, m) -> None:  # noqa: ANN001
+        self.rows.append(m)
         print(f"hop {m.hop:3d}  apex {m.apex_height - 0.595:+.4f} m above l0  stance "
               f"{m.stance_duration:.3f} s  energy {m.motor_energy:6.2f} J  "
               f"mean power {m.mean_stance_power:5.1f} W", flush=True)
 
-    node.create_subscription(HopSummary, "/hopper/hop_summary", on_hop, qos)
-    node.create_subscription(Clock, "/clock", lambda m: now.__setitem__(
-        0, m.clock.sec + m.clock.nanosec * 1e-9), 10)
-    start = time.monotonic()
-    last_print = start
-    try:
-        while now[0] < args.duration:
-            rclpy.spin_once(node, timeout_sec=0.05)
+    def on_clock(self, m) -> None:  # noqa: ANN001
+        self.now = m.clock.sec + m.clock.nanosec * 1e-9
+
+    def watch(self, args, procs) -> str | None:  # noqa: ANN001
+        start = time.monotonic()
+        last_print = start
+        while self.now < args.duration:
+            self.rclpy.spin_once(self.node, timeout_sec=0.05)
             for name, p in procs.items():
                 if p.poll() is not None:
                     return name
             if time.monotonic() - last_print > 2.0:
                 last_print = time.monotonic()
-                print(f"  ... t = {now[0]:.2f} s simulated, {last_print - start:.1f} s wall",
+                print(f"  ... t = {self.now:.2f} s simulated, {last_print - start:.1f} s wall",
                       flush=True)
             if time.monotonic() - start > args.wall_limit:
                 print("hopper run: wall-clock limit reached", file=sys.stderr)
                 return "plant"
-        print(f"hopper run: {now[0]:.2f} s simulated in {time.monotonic() - start:.1f} s wall",
+        # the summary of the last hop may still be on its way
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=0.05)
+        print(f"hopper run: {self.now:.2f} s simulated in {time.monotonic() - start:.1f} s wall",
               flush=True)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return None
+        return None
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
 
 
 def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int]:

@@ -9,7 +9,7 @@ from hopper_msgs.msg import HopperState, HopSummary, PhaseEvent, TorqueCommand
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_control.laws import LawConfig, TorqueController
 from hopper_sim.model import Phase
@@ -38,7 +38,10 @@ class Controller(Node):
             fail(self, exc)
         self.add_on_set_parameters_callback(self.on_set)
         self.pub_cmd = self.create_publisher(TorqueCommand, "/hopper/torque_command", QOS)
-        self.pub_hop = self.create_publisher(HopSummary, "/hopper/hop_summary", QOS)
+        # latched history: a late joiner (launcher, recorder) still gets every hop
+        self.pub_hop = self.create_publisher(HopSummary, "/hopper/hop_summary", QoSProfile(
+            depth=100, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.create_subscription(HopperState, "/hopper/state", self.on_state, QOS)
         self.create_subscription(PhaseEvent, "/hopper/events", self.on_event, QOS)
         self.create_timer(0.01, self.watchdog)

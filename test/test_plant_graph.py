@@ -102,3 +102,42 @@ def test_bad_parameter_names_itself_at_start_up(tmp_path):
         assert p2.popen.returncode != 0 and "m_b = -1.0: allowed range is (0, inf)" in p2.stderr()
     finally:
         g.close()
+
+
+def test_realtime_mode_holds_a_command_then_drops_a_stale_one_to_zero(tmp_path):
+    g = Graph(tmp_path)
+    try:
+        node = g.rcl()
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        pub = node.create_publisher(TorqueCommand, "/hopper/torque_command", qos)
+        samples: list[LegSensors] = []
+        sending = [True]
+
+        def answer(msg: LegSensors) -> None:
+            samples.append(msg)
+            if sending[0]:
+                cmd = TorqueCommand(torque=0.5)
+                cmd.header.stamp = msg.header.stamp
+                pub.publish(cmd)
+
+        node.create_subscription(LegSensors, "/hopper/sensors", answer, qos)
+        g.start("hopper_sim", "plant", "-p", "timing_mode:=realtime", "-p", "drop_height:=0.65")
+        assert g.spin_until(lambda: len(samples) >= 400, timeout=60)
+        held = samples[-100:]
+        assert sum(1 for m in held if m.commanded_torque == 0.5) > 50  # the command is held
+        # and applied inside eq. 3 (the free nut spins up, so the limit bites)
+        assert all(0.0 <= m.motor_torque <= m.commanded_torque + 1e-12 for m in held)
+        sending[0] = False
+        n_stop = len(samples)
+        t_stop = samples[-1].header.stamp.sec + samples[-1].header.stamp.nanosec * 1e-9
+        assert g.spin_until(lambda: len(samples) >= n_stop + 300, timeout=60)
+        late = [m for m in samples[n_stop:]
+                if m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 > t_stop + 0.025]
+        # zero within the 20 ms timeout
+        assert late and all(m.motor_torque == 0.0 and m.commanded_torque == 0.0 for m in late)
+        # paced by the wall clock: sim time advances about as fast as wall time
+        t = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in samples]
+        assert t[-1] - t[0] > 0.3
+    finally:
+        codes = g.close()
+    assert all(c == 0 for c in codes.values()), codes

@@ -1,0 +1,61 @@
+"""Estimator accuracy through the real graph: /hopper/state against the simulator's truth."""
+
+import numpy as np
+from hopper_msgs.msg import HopperState, PhaseEvent
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from graph_harness import Graph
+
+DURATION = 20.0
+
+
+def _stamp(m):
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+
+def _config(tmp_path):
+    from hopper_bringup.cli import default_config
+
+    return str(default_config())
+
+
+def test_estimator_meets_its_targets_against_truth_over_20_s(tmp_path):
+    g = Graph(tmp_path)
+    try:
+        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        truth = g.collect(HopperState, "/hopper/sim/truth", qos)
+        state = g.collect(HopperState, "/hopper/state", qos)
+        events = g.collect(PhaseEvent, "/hopper/events", qos)
+        cfg = _config(tmp_path)
+        g.start("hopper_sim", "plant", "--params-file", cfg)
+        g.start("hopper_control", "estimator", "--params-file", cfg)
+        g.start("hopper_control", "controller", "--params-file", cfg)
+        n = int(DURATION * 1000)
+        assert g.spin_until(lambda: len(truth) > n and len(state) > n, timeout=240), (
+            len(truth), len(state))
+    finally:
+        codes = g.close()
+    assert all(c == 0 for c in codes.values()), codes
+    tr = {_stamp(m): m for m in truth}
+    pairs = [(tr[_stamp(s)], s) for s in state if _stamp(s) in tr][:n]
+    assert len(pairs) >= n - 5
+    phase_ok = np.mean([a.phase == b.phase for a, b in pairs])
+    v_rms = float(np.sqrt(np.mean([(a.body_velocity - b.body_velocity) ** 2 for a, b in pairs])))
+    assert phase_ok >= 0.99, phase_ok
+    assert v_rms <= 0.02, v_rms
+    # every true touchdown and liftoff detected exactly once, within 2 ms
+    t_start, t_end = _stamp(pairs[0][0]), _stamp(pairs[-1][0])  # the window truth covers
+    seq = [(_stamp(a), a.phase) for a, _ in pairs]
+    true_td = [t for (t0, p0), (t, p) in zip(seq, seq[1:]) if p0 == 0 and p == 1]
+    true_lo = [t for (t0, p0), (t, p) in zip(seq, seq[1:]) if p0 == 1 and p == 0]
+    assert len(true_td) >= 30 and len(true_lo) >= 30
+    for kind, true in ((PhaseEvent.TOUCHDOWN, true_td), (PhaseEvent.LIFTOFF, true_lo)):
+        found = [_stamp(e) for e in events
+                 if e.event == kind and t_start < _stamp(e) <= t_end]
+        assert len(found) == len(true), (kind, len(found), len(true))
+        for t, f in zip(true, found):
+            assert abs(f - t) <= 2_000_000, (kind, t, f)
+    # BOTTOM and APEX once per hop
+    for kind in (PhaseEvent.BOTTOM, PhaseEvent.APEX):
+        hops = [e.hop for e in events if e.event == kind]
+        assert len(hops) == len(set(hops))

@@ -103,6 +103,9 @@ class PhaseEstimator:
             acc_z = -prm.g
             q = cfg.accel_noise_flight
         acc_p = (prm.eta * torque / prm.r - f_s) / prm.alpha
+        if not self.kz.ready:  # (re)started mid-run: take the phase the height says
+            self.phase = Phase.STANCE if z < prm.l0 - 1e-3 else Phase.FLIGHT
+            self.bottom_done = self.apex_done = True
         if dt > 0 or not self.kz.ready:
             self.kz.step(z, acc_z, dt, q)
             self.kp.step(p, acc_p, dt, cfg.accel_noise_p)

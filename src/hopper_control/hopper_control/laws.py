@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hopper_sim.hybrid import HybridSimulator, TorqueLaw
 from hopper_sim.model import Phase, State, saturate
 from hopper_sim.params import HopperParams
 
@@ -44,6 +43,8 @@ class HeightMap:
     map to a chosen fixed point), solved one step ahead with the model."""
 
     def __init__(self, params: HopperParams, kp: float, kd: float, n_tau: int = 12) -> None:
+        from hopper_sim.hybrid import HybridSimulator, TorqueLaw  # the compiled kernel: only here
+
         self.params = params
         self.taus = np.linspace(0.0, 0.97 * params.tau_hat, n_tau)
         self.sims = [HybridSimulator(params, TorqueLaw.paper(params, tb, kp, kd,

@@ -37,6 +37,8 @@ class Plant(Node):
             self.timeout = declare(self, "command_timeout", 0.02, "stale command [s]", 0.0, 10.0)
             self.wait_wall = declare(self, "command_wait_wall", 0.5,
                                      "lockstep: wall time to wait for a command [s]", 0.001, 60.0)
+            self.pace = declare(self, "degraded_pace", 1.0, "lockstep without commands: "
+                                "zero-torque sim seconds per wall second", 0.01, 10.0)
             noise = declare(self, "sensor_noise", True, "encoder quantisation and pot noise")
             seed = declare(self, "seed", 1, "sensor noise seed")
             if self.mode not in ("lockstep", "realtime"):
@@ -67,7 +69,7 @@ class Plant(Node):
         self.reset()
         self.publish_info()
         if self.mode == "lockstep":
-            self.create_timer(0.005, self.lockstep_watchdog)
+            self.create_timer(0.002, self.lockstep_watchdog)
         else:
             self.create_timer(self.dt, self.realtime_tick)
 
@@ -77,6 +79,7 @@ class Plant(Node):
         self.sensors.reset()
         self.cmd, self.cmd_t = 0.0, -math.inf
         self.started = False
+        self.degraded = False
         self.waiting_since = time.monotonic()
 
     def publish_info(self) -> None:
@@ -126,10 +129,14 @@ class Plant(Node):
             elif ok:
                 self.cmd, self.cmd_t = msg.torque, self.sim.t
             return
+        if self.degraded and ok and 0 <= now - stamp <= 0.05e9:
+            # a controller answers again: back to strict lockstep from the current sample
+            self.degraded = False
+            self.get_logger().info("torque commands are back: lockstep resumes")
         if stamp != now:
             self.counts["stale_stamp"] += 1
             return
-        if self.paused:
+        if self.paused or self.degraded:
             return
         self.step(msg.torque if ok else 0.0)
         self.publish_sample()
@@ -144,10 +151,20 @@ class Plant(Node):
                 self.started = True
                 self.publish_sample()
             return
-        if time.monotonic() - self.waiting_since > self.wait_wall:
+        now = time.monotonic()
+        if self.degraded:
+            # nobody answers: run on with zero torque at about real time, so the hopper settles
+            # passively instead of crawling at one step per timeout
+            n = min(int((now - self.waiting_since) * self.pace / self.dt), 20)
+            for _ in range(n):
+                self.step(0.0)
+                self.publish_sample()
+            return
+        if now - self.waiting_since > self.wait_wall:
             self.counts["timeouts"] += 1
-            self.get_logger().warning("no torque command in time: zero-torque step",
-                                      throttle_duration_sec=2.0)
+            self.degraded = True
+            self.get_logger().warning("no torque command in time: zero torque until commands "
+                                      "come back")
             self.step(0.0)
             self.publish_sample()
 

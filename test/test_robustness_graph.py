@@ -1,0 +1,111 @@
+"""Killing and restarting nodes of the real graph: the plant goes safe, nothing hangs."""
+
+import time
+
+from hopper_msgs.msg import HopperState, LegSensors, TorqueCommand
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from graph_harness import Graph
+
+QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _t(m):
+    return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+
+def _start_graph(g):
+    """Plant, estimator, controller. Without commands the lockstep plant runs on at 0.25 x real
+    time here: restarting a Python node takes about a second of wall time, and at real-time
+    pace the hopper would by then sink below the paper law's minimum hopping height (about
+    2 cm apex, below which its hops decay: README), which is not what these tests are about."""
+    from hopper_bringup.cli import default_config
+
+    cfg = str(default_config())
+    procs = {"plant": g.start("hopper_sim", "plant", "--params-file", cfg,
+                              "-p", "degraded_pace:=0.25")}
+    for name in ("estimator", "controller"):
+        procs[name] = g.start("hopper_control", name, "--params-file", cfg)
+    return cfg, procs
+
+
+def _apexes(truth, t0, t1):
+    """Apex heights (z max of each flight) in the truth stream between t0 and t1."""
+    out, best = [], None
+    for m in truth:
+        if not t0 <= _t(m) <= t1:
+            continue
+        if m.phase == HopperState.FLIGHT:
+            best = m.body_height if best is None else max(best, m.body_height)
+        elif best is not None:
+            out.append(best - 0.595)
+            best = None
+    return out
+
+
+def _assert_resumed(apexes):
+    """Hopping is back: it goes on, and grows again from its lowest hop (the paper's law at
+    taubar 1.2 Nm climbs back slowly from low hops, about 2-3 mm a hop)."""
+    assert len(apexes) >= 12, apexes
+    low = min(apexes)
+    assert apexes[-1] > low + 0.01, apexes
+    assert apexes[-1] > apexes[-4] > apexes[-7], apexes
+
+
+def test_controller_killed_mid_stance_then_restarted(tmp_path):
+    g = Graph(tmp_path)
+    try:
+        truth = g.collect(HopperState, "/hopper/sim/truth", QOS)
+        sensors = g.collect(LegSensors, "/hopper/sensors", QOS)
+        cfg, procs = _start_graph(g)
+        assert g.spin_until(lambda: truth and truth[-1].hop >= 4
+                            and _t(truth[-1]) - _t(truth[0]) > 1.2  # a hop of history
+                            and truth[-1].phase == HopperState.STANCE
+                            and truth[-1].body_velocity < 0, timeout=120)
+        g.kill(procs["controller"])
+        t_kill = _t(truth[-1])
+        wall_kill = time.monotonic()
+        # the plant waits its wall-clock timeout, then runs on with zero torque
+        assert g.spin_until(lambda: _t(truth[-1]) > t_kill + 0.4, timeout=60), _t(truth[-1])
+        assert time.monotonic() - wall_kill < 30  # nothing hangs: about real time
+        after = [m for m in sensors if t_kill + 0.002 < _t(m) <= t_kill + 0.4]
+        assert after and all(m.motor_torque == 0.0 for m in after)
+        before = _apexes(truth, t_kill - 1.0, t_kill)
+        assert before, (t_kill, _t(truth[0]))
+        g.start("hopper_control", "controller", "--params-file", cfg)
+        t_restart = _t(truth[-1])
+        # the flight after the kill got no push for the rest of its stance: it is lower
+        assert g.spin_until(lambda: _t(truth[-1]) > t_restart + 10.0, timeout=180)
+        passive = _apexes(truth, t_kill, t_kill + 0.8)
+        assert passive and passive[0] < 0.9 * before[-1], (before, passive)
+        _assert_resumed(_apexes(truth, t_restart, t_restart + 10.0))
+        assert any(m.motor_torque > 0.5 for m in sensors if _t(m) > t_restart)
+    finally:
+        codes = g.close()
+    assert codes["plant#0"] == 0 and codes["estimator#1"] == 0 and codes["controller#3"] == 0
+
+
+def test_estimator_killed_and_restarted(tmp_path):
+    g = Graph(tmp_path)
+    try:
+        truth = g.collect(HopperState, "/hopper/sim/truth", QOS)
+        commands = g.collect(TorqueCommand, "/hopper/torque_command", QOS)
+        cfg, procs = _start_graph(g)
+        assert g.spin_until(lambda: truth and truth[-1].hop >= 3, timeout=120)
+        g.kill(procs["estimator"])
+        n_cmd = len(commands)
+        t_kill = _t(truth[-1])
+        # the controller sees no state and commands zero torque
+        assert g.spin_until(lambda: sum(c.torque == 0.0 for c in commands[n_cmd:]) >= 10,
+                            timeout=30)
+        g.spin_until(lambda: False, timeout=0.3)
+        assert all(c.torque == 0.0 for c in commands[-10:])  # and it stays at zero
+        assert g.spin_until(lambda: _t(truth[-1]) > t_kill + 0.3, timeout=60)
+        g.start("hopper_control", "estimator", "--params-file", cfg)
+        t_restart = _t(truth[-1])
+        assert g.spin_until(lambda: _t(truth[-1]) > t_restart + 10.0, timeout=180)
+        _assert_resumed(_apexes(truth, t_restart, t_restart + 10.0))
+        assert any(c.torque > 0.5 for c in commands[n_cmd:])  # non-zero commands again
+    finally:
+        codes = g.close()
+    assert codes["plant#0"] == 0 and codes["controller#2"] == 0 and codes["estimator#3"] == 0

@@ -22,18 +22,31 @@ def executable(pkg: str, exe: str) -> Path:
     return Path(get_package_prefix(pkg)) / "lib" / pkg / exe
 
 
-def node_commands(params_file: Path, controller: str, seed: int) -> list[tuple[str, list[str]]]:
-    """The processes and arguments of the graph (shared with launch/hopper.launch.py)."""
-    cmds = []
+def node_specs(params_file: str | Path, controller: str, seed: int) -> list[dict]:
+    """The graph: package, executable, node name and parameters (files and overrides) of every
+    node. ``./hopper run`` and ``launch/hopper.launch.py`` both build from this."""
+    specs = []
     for pkg, exe in NODES:
-        args = [str(executable(pkg, exe)), "--ros-args", "--params-file", str(params_file)]
+        overrides: dict = {}
         if exe == "plant":
-            args += ["-p", f"seed:={seed}"]
-        # estimator and controller work on the samples' stamps, not on a clock: no /clock
-        # subscription (use_sim_time) in the hot loop
+            overrides["seed"] = seed
         if exe == "controller":
-            args += ["-p", f"law:={controller}"]
-        cmds.append((exe, args))
+            overrides["law"] = controller
+        specs.append({"package": pkg, "executable": exe, "name": exe,
+                      "parameters": [str(params_file), overrides]})
+    return specs
+
+
+def node_commands(params_file: Path, controller: str, seed: int) -> list[tuple[str, list[str]]]:
+    """The processes of the graph as ``ros2 run`` would start them."""
+    cmds = []
+    for spec in node_specs(params_file, controller, seed):
+        path, overrides = spec["parameters"]
+        args = [str(executable(spec["package"], spec["executable"])), "--ros-args",
+                "--params-file", path]
+        for key, value in overrides.items():
+            args += ["-p", f"{key}:={value}"]
+        cmds.append((spec["name"], args))
     return cmds
 
 

@@ -1,0 +1,34 @@
+"""ROS 2 launch file for a full ROS install: the same graph as ``./hopper run``.
+
+    ros2 launch hopper_bringup hopper.launch.py controller:=paper params:=/path/to.yaml seed:=1
+
+It is a thin mirror of the launcher: the node list and their arguments come from
+``hopper_bringup.launcher.node_specs`` so the two cannot drift apart.
+"""
+
+from hopper_bringup.launcher import node_specs
+
+
+def generate_launch_description():  # noqa: ANN201 - launch API
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
+
+    from hopper_bringup.cli import default_config
+
+    def nodes(context):  # noqa: ANN001, ANN202
+        params = LaunchConfiguration("params").perform(context) or str(default_config())
+        specs = node_specs(params, LaunchConfiguration("controller").perform(context),
+                           int(LaunchConfiguration("seed").perform(context)))
+        return [Node(package=s["package"], executable=s["executable"], name=s["name"],
+                     parameters=s["parameters"], output="screen") for s in specs]
+
+    return LaunchDescription([
+        DeclareLaunchArgument("controller", default_value="paper",
+                              description="paper | raibert | height"),
+        DeclareLaunchArgument("params", default_value="",
+                              description="one YAML for all nodes (default: embedded)"),
+        DeclareLaunchArgument("seed", default_value="1", description="sensor noise seed"),
+        OpaqueFunction(function=nodes),
+    ])

@@ -1,0 +1,75 @@
+"""The ROS 2 launch file mirrors ./hopper run (no ros2 launch here: load it and compare)."""
+
+import importlib.util
+import sys
+import types
+from pathlib import Path
+
+from ament_index_python.packages import get_package_share_directory
+
+from hopper_bringup.launcher import node_commands, node_specs
+
+
+def _load_launch_file():
+    path = Path(get_package_share_directory("hopper_bringup")) / "launch" / "hopper.launch.py"
+    spec = importlib.util.spec_from_file_location("hopper_launch", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _fake_launch_modules(recorded):
+    """Minimal stand-ins of launch / launch_ros that record what the file builds."""
+    launch = types.ModuleType("launch")
+    actions = types.ModuleType("launch.actions")
+    subs = types.ModuleType("launch.substitutions")
+    ros = types.ModuleType("launch_ros")
+    ros_actions = types.ModuleType("launch_ros.actions")
+    args = {}
+
+    class DeclareLaunchArgument:
+        def __init__(self, name, default_value="", description=""):
+            args[name] = default_value
+
+    class OpaqueFunction:
+        def __init__(self, function):
+            self.function = function
+
+    class LaunchConfiguration:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, _context):
+            return args[self.name]
+
+    def Node(**kw):  # noqa: N802
+        recorded.append(kw)
+        return kw
+
+    launch.LaunchDescription = lambda items: items
+    actions.DeclareLaunchArgument, actions.OpaqueFunction = DeclareLaunchArgument, OpaqueFunction
+    subs.LaunchConfiguration = LaunchConfiguration
+    ros_actions.Node = Node
+    return {"launch": launch, "launch.actions": actions, "launch.substitutions": subs,
+            "launch_ros": ros, "launch_ros.actions": ros_actions}, args
+
+
+def test_launch_file_lists_the_launchers_nodes_and_parameters(monkeypatch):
+    recorded = []
+    fakes, args = _fake_launch_modules(recorded)
+    for name, mod in fakes.items():
+        monkeypatch.setitem(sys.modules, name, mod)
+    items = _load_launch_file().generate_launch_description()
+    assert set(args) == {"controller", "params", "seed"} and args["controller"] == "paper"
+    opaque = [i for i in items if hasattr(i, "function")][0]
+    opaque.function(None)
+    from hopper_bringup.cli import default_config
+
+    expected = node_specs(str(default_config()), "paper", 1)
+    assert [(n["package"], n["executable"]) for n in recorded] == [
+        (s["package"], s["executable"]) for s in expected]
+    assert [n["parameters"] for n in recorded] == [s["parameters"] for s in expected]
+    # and ./hopper run starts exactly these executables with these parameters
+    cmds = node_commands(default_config(), "paper", 1)
+    assert [c[0] for c in cmds] == ["plant", "estimator", "controller"]
+    assert cmds[2][1][-2:] == ["-p", "law:=paper"] and cmds[0][1][-2:] == ["-p", "seed:=1"]

@@ -1,0 +1,96 @@
+"""Torque laws in the in-process closed loop (sensor model + estimator + law + exact plant)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hopper_control.closed_loop import (match_events, phase_agreement, run_closed_loop,
+                                        velocity_rms)
+from hopper_control.laws import LawConfig, TorqueController
+from hopper_sim import model
+from hopper_sim.model import Phase
+from hopper_sim.params import HopperParams
+
+PRM = HopperParams()
+
+
+def _settled_from(apexes, target, tol=0.005):
+    for i in range(len(apexes)):
+        if all(abs(a - target) <= tol for a in apexes[i:]):
+            return i + 1
+    return None
+
+
+@pytest.mark.parametrize("law", ["paper", "raibert", "height"])
+def test_every_law_stays_inside_eq3_and_finite(law):
+    ctrl = TorqueController(PRM, LawConfig(law=law))
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        phase = Phase(int(rng.integers(0, 2)))
+        # speeds within the no-load speed (0.23 m/s of nut travel), where eq. 3 is not empty
+        p, pdot = rng.uniform(-0.05, 0.1), rng.uniform(-0.23, 0.23)
+        if rng.random() < 0.1:
+            ctrl.on_event("BOTTOM")
+        tau = ctrl.torque(phase, p, pdot)
+        lo, hi = model.torque_limits(pdot / PRM.r, PRM)
+        assert math.isfinite(tau) and lo - 1e-12 <= tau <= hi + 1e-12
+
+
+def test_bad_law_parameters_name_themselves():
+    with pytest.raises(ValueError, match=r"taubar = 2.0: allowed range is \[0, 1.78\)"):
+        TorqueController(PRM, LawConfig(taubar=2.0))
+    with pytest.raises(ValueError, match="law = 'jump': allowed: paper, raibert, height"):
+        TorqueController(PRM, LawConfig(law="jump"))
+
+
+def test_estimator_targets_in_process_over_20_s():
+    log, _, _ = run_closed_loop(PRM, LawConfig(), 20.0)
+    assert phase_agreement(log) >= 0.99
+    assert velocity_rms(log) <= 0.02
+    for kind in ("TOUCHDOWN", "LIFTOFF"):
+        n_true, n_matched, worst = match_events(log, kind)
+        assert n_true >= 40 and n_matched == n_true and worst <= 0.002
+
+
+def test_paper_law_hops_steadily_and_raiberts_step_does_not():
+    """The paper's finding: a step length change at maximum compression gives no stable
+    hopping with this electric actuator; the continuous stance law does."""
+    log, _, _ = run_closed_loop(PRM, LawConfig(law="paper"), 15.0)
+    paper = [a - PRM.l0 for a in log.true_apexes]
+    assert min(paper[-5:]) > 0.1 and max(paper[-5:]) - min(paper[-5:]) < 0.003
+    for step in (0.01, 0.03, 0.05):
+        log, _, _ = run_closed_loop(PRM, LawConfig(law="raibert", raibert_step=step), 15.0)
+        raibert = [a - PRM.l0 for a in log.true_apexes]
+        assert raibert[5] < 0.5 * raibert[0]  # it loses height hop after hop
+        assert max(raibert[-3:], default=0.0) < 0.005  # and ends with no hopping at all
+
+
+def test_height_law_reaches_a_target_and_follows_a_change():
+    def on_hop(n, ctrl, sim):
+        if n == 8:
+            ctrl.cfg.target_apex = 0.07
+
+    log, ctrl, _ = run_closed_loop(PRM, LawConfig(law="height", target_apex=0.10), 12.0,
+                                   on_hop=on_hop)
+    ap = [a - PRM.l0 for a in log.true_apexes]
+    assert _settled_from(ap[:8], 0.10) <= 10  # from the drop, within +-5 mm
+    assert _settled_from(ap[8:], 0.07) <= 10  # after the target changed
+
+
+@pytest.mark.parametrize("factor", [0.8, 1.2])
+def test_height_law_recovers_after_the_body_mass_changes(factor):
+    from hopper_sim.model import friction_magnitudes
+
+    def on_hop(n, ctrl, sim):
+        if n == 8:  # the plant changes; the controller's model does not
+            sim.params = sim.params.replace(m_b=PRM.m_b * factor)
+            sim._modes.clear()
+            sim._piece_mats.clear()
+            sim._friction = {ph: friction_magnitudes(ph, sim.params) for ph in Phase}
+
+    log, _, sim = run_closed_loop(PRM, LawConfig(law="height", target_apex=0.10), 12.0,
+                                  on_hop=on_hop)
+    assert sim.params.m_b == pytest.approx(PRM.m_b * factor)
+    ap = [a - PRM.l0 for a in log.true_apexes]
+    assert _settled_from(ap[8:], 0.10) <= 10

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict, deque
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -52,7 +53,10 @@ class Plant(Node):
         self.sim = HybridSimulator(self.params)
         self.sensors = SensorSampler(self.params, SensorModel(enabled=noise, seed=seed), self.dt)
         self.counts = {"rejected_nonfinite": 0, "rejected_absurd": 0, "stale_stamp": 0,
-                       "timeouts": 0, "steps": 0}
+                       "timeouts": 0, "steps": 0, "late_ticks": 0}
+        self.rt_origin: float | None = None
+        self.sent: OrderedDict[int, float] = OrderedDict()  # sample stamp -> wall time sent
+        self.latency: deque[float] = deque(maxlen=200_000)  # s, sample -> its command
         self.paused = False
         self.pub_sensors = self.create_publisher(LegSensors, "/hopper/sensors", STEP_QOS)
         self.pub_truth = self.create_publisher(HopperState, "/hopper/sim/truth", STEP_QOS)
@@ -80,6 +84,7 @@ class Plant(Node):
         self.cmd, self.cmd_t = 0.0, -math.inf
         self.started = False
         self.degraded = False
+        self.rt_origin = None
         self.waiting_since = time.monotonic()
 
     def publish_info(self) -> None:
@@ -99,6 +104,9 @@ class Plant(Node):
         self.pub_truth.publish(rc.state_msg(t, x, self.sim.phase, self.sim.hops))
         self.pub_joints.publish(rc.joint_state_msg(t, x, self.sim.applied_torque()))
         self.waiting_since = time.monotonic()
+        self.sent[int(round(t * 1e9))] = self.waiting_since
+        if len(self.sent) > 200:
+            self.sent.popitem(last=False)
 
     def step(self, torque: float) -> None:
         try:
@@ -122,6 +130,9 @@ class Plant(Node):
         """Lockstep: a command for the current sample advances the plant; realtime: hold it."""
         ok = self.valid(msg.torque)
         stamp = rc.stamp_ns(msg.header.stamp)
+        sent = self.sent.pop(stamp, None)
+        if sent is not None:
+            self.latency.append(time.monotonic() - sent)
         now = int(round(self.sim.t * 1e9))
         if self.mode == "realtime":
             if stamp > now or now - stamp > self.timeout * 1e9:
@@ -169,15 +180,27 @@ class Plant(Node):
             self.publish_sample()
 
     def realtime_tick(self) -> None:
+        """Keep sim time on the wall clock: a late tick takes the steps it missed (counted)."""
         if self.paused:
+            self.rt_origin = None
             return
-        fresh = self.sim.t - self.cmd_t <= self.timeout
-        if not fresh and self.cmd_t > -math.inf:
-            self.counts["timeouts"] += 1
-            self.cmd_t = -math.inf
-            self.get_logger().warning("torque command stale: zero torque")
-        self.step(self.cmd if fresh else 0.0)
-        self.publish_sample()
+        now = time.monotonic()
+        if self.rt_origin is None:
+            self.rt_origin = now - self.sim.t
+        behind = int((now - self.rt_origin - self.sim.t) / self.dt)
+        if behind > 1:
+            self.counts["late_ticks"] += behind - 1
+        for _ in range(max(1, min(behind, 20))):
+            fresh = self.sim.t - self.cmd_t <= self.timeout
+            if not fresh and self.cmd_t > -math.inf:
+                self.counts["timeouts"] += 1
+                self.cmd_t = -math.inf
+                self.get_logger().warning("torque command stale: zero torque",
+                                          throttle_duration_sec=2.0)
+            self.step(self.cmd if fresh else 0.0)
+            self.publish_sample()
+        if behind > 20:  # far behind (e.g. the machine stalled): start the clock again
+            self.rt_origin = now - self.sim.t
 
     def on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.reset()
@@ -200,8 +223,22 @@ class Plant(Node):
             name="hopper/plant", hardware_id="simulation",
             message=f"t = {self.sim.t:.3f} s, {bad} commands rejected",
             values=[KeyValue(key=k, value=str(v)) for k, v in self.counts.items()]
-            + [KeyValue(key="sim_time", value=f"{self.sim.t:.6f}")])
+            + [KeyValue(key="sim_time", value=f"{self.sim.t:.6f}"),
+               KeyValue(key="wall_time", value=f"{time.monotonic():.6f}")]
+            + self.latency_stats())
         self.pub_diag.publish(DiagnosticArray(header=rc._header(self.sim.t), status=[status]))
+
+
+    def latency_stats(self) -> list[KeyValue]:
+        """Sample -> command latency over the run (wall clock, measured here)."""
+        if not self.latency:
+            return []
+        lat = sorted(self.latency)
+        late = sum(1 for v in lat if v > self.dt)
+        return [KeyValue(key="latency_p50_ms", value=f"{lat[len(lat) // 2] * 1e3:.3f}"),
+                KeyValue(key="latency_p99_ms", value=f"{lat[int(len(lat) * 0.99)] * 1e3:.3f}"),
+                KeyValue(key="commands_later_than_period", value=str(late)),
+                KeyValue(key="commands_answered", value=str(len(lat)))]
 
 
 def main(args: list[str] | None = None) -> None:

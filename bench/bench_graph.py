@@ -1,0 +1,103 @@
+"""Graph benchmarks (run: ./hopper bench, or python bench/bench_graph.py [lockstep_s] [rt_s]).
+
+1. Lockstep: steps per second of the full graph (plant, estimator, controller as separate
+   processes), divided by the raw two-process std_msgs/Float64 ping-pong rate of the same
+   transport measured in the same run (and, for context, a three-process ring).
+2. Realtime at 1 kHz: deadline misses and the latency from a sensor sample to the command that
+   answers it, both seen by one observer process.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from graph_harness import Graph, unique_domain  # noqa: E402
+from ring import ring_rate  # noqa: E402
+
+
+def _graph(plant_args: list[str]):
+    from hopper_bringup.cli import default_config
+
+    cfg = str(default_config())
+    g = Graph(Path(tempfile.mkdtemp(prefix="hopper-bench-")))
+    g.start("hopper_sim", "plant", "--params-file", cfg, *plant_args)
+    g.start("hopper_control", "estimator", "--params-file", cfg)
+    g.start("hopper_control", "controller", "--params-file", cfg)
+    return g
+
+
+def lockstep(seconds: float) -> float:
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    g = _graph([])
+    try:
+        diags = g.collect(DiagnosticArray, "/diagnostics")
+
+        def sim_time() -> float:
+            vals = {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}
+            return float(vals.get("sim_time", 0.0))
+
+        assert g.spin_until(lambda: sim_time() > 0.5, timeout=60)
+        t0, s0 = time.monotonic(), sim_time()
+        g.spin_until(lambda: False, timeout=seconds)
+        g.spin_until(lambda: sim_time() > s0 + 0.001, timeout=5)
+        return (sim_time() - s0) * 1000.0 / (time.monotonic() - t0)
+    finally:
+        g.close()
+
+
+def realtime(seconds: float) -> dict[str, str]:
+    """Measured inside the plant (its /diagnostics): periods it took late, and the latency from
+    publishing a sample to receiving the command stamped with it."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    g = _graph(["-p", "timing_mode:=realtime"])
+    try:
+        diags = g.collect(DiagnosticArray, "/diagnostics")
+
+        def vals() -> dict[str, str]:
+            return {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}
+
+        assert g.spin_until(lambda: float(vals().get("sim_time", 0)) > 1.0, timeout=60)
+        start = vals()
+        g.spin_until(lambda: False, timeout=seconds)
+        n = len(diags)
+        g.spin_until(lambda: len(diags) > n, timeout=3)
+        end = vals()
+        end["late_ticks_run"] = str(int(end["late_ticks"]) - int(start["late_ticks"]))
+        end["steps_run"] = str(int(end["steps"]) - int(start["steps"]))
+        end["wall_run"] = f"{float(end['wall_time']) - float(start['wall_time']):.2f}"
+        return end
+    finally:
+        g.close()
+
+
+def main() -> None:
+    ls_seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 10.0
+    rt_seconds = float(sys.argv[2]) if len(sys.argv) > 2 else 60.0
+    ping = ring_rate(2, 5.0, unique_domain())
+    ring3 = ring_rate(3, 5.0, unique_domain())
+    steps = lockstep(ls_seconds)
+    print(f"two-process ping-pong: {ping:.0f} round trips/s; three-process ring: "
+          f"{ring3:.0f} laps/s")
+    print(f"lockstep graph: {steps:.0f} steps/s = {steps / 1000:.2f}x real time at 1 kHz "
+          f"(target >= 1.5x); ratio to the ping-pong rate: {steps / ping:.2f}; to the "
+          f"three-process ring: {steps / ring3:.2f}")
+    rt = realtime(rt_seconds)
+    print(f"realtime 1 kHz: {rt['steps_run']} steps in {rt['wall_run']} s of wall time, "
+          f"{rt['late_ticks_run']} periods taken late (deadline misses), "
+          f"{rt['commands_later_than_period']} of {rt['commands_answered']} commands later than "
+          f"one period; sample -> command latency p50 {rt['latency_p50_ms']} ms, "
+          f"p99 {rt['latency_p99_ms']} ms (whole run incl. start-up)")
+
+
+if __name__ == "__main__":
+    main()

@@ -23,12 +23,14 @@ from graph_harness import Graph, unique_domain  # noqa: E402
 from ring import ring_rate  # noqa: E402
 
 
-def _graph(plant_args: list[str]):
+def _graph(plant_overrides: dict):
     from hopper_bringup.cli import default_config
+    from hopper_bringup.launcher import write_overrides
 
     cfg = str(default_config())
     g = Graph(Path(tempfile.mkdtemp(prefix="hopper-bench-")))
-    g.start("hopper_sim", "plant", "--params-file", cfg, *plant_args)
+    extra = str(write_overrides(g.tmp, {"plant": plant_overrides}))
+    g.start("hopper_sim", "plant", "--params-file", cfg, "--params-file", extra)
     g.start("hopper_control", "estimator", "--params-file", cfg)
     g.start("hopper_control", "controller", "--params-file", cfg)
     return g
@@ -37,7 +39,7 @@ def _graph(plant_args: list[str]):
 def lockstep(seconds: float) -> float:
     from diagnostic_msgs.msg import DiagnosticArray
 
-    g = _graph([])
+    g = _graph({})
     try:
         diags = g.collect(DiagnosticArray, "/diagnostics")
 
@@ -59,7 +61,7 @@ def realtime(seconds: float) -> dict[str, str]:
     publishing a sample to receiving the command stamped with it."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    g = _graph(["-p", "timing_mode:=realtime"])
+    g = _graph({"timing_mode": "realtime"})
     try:
         diags = g.collect(DiagnosticArray, "/diagnostics")
 

@@ -11,11 +11,15 @@ KNOWN_RCLPY_FLAKE = "Unable to convert call argument '0' to Python object"
 
 
 def _run_graph(duration: float) -> subprocess.CompletedProcess:
+    return _run_graph_with([], duration)
+
+
+def _run_graph_with(extra: list[str], duration: float) -> subprocess.CompletedProcess:
     domain = unique_domain()
     try:
         return subprocess.run(
             [sys.executable, "-m", "hopper_bringup.cli", "run", "--duration", str(duration),
-             "--domain", str(domain), "--wall-limit", "300"],
+             "--domain", str(domain), "--wall-limit", "300", *extra],
             capture_output=True, text=True, timeout=400,
             env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
     finally:
@@ -50,3 +54,12 @@ def test_bad_controller_parameter_fails_with_its_name(tmp_path):
         os.unlink(f"/tmp/hopper-domain-{domain}.lock")
     assert out.returncode == 1
     assert "controller" in out.stderr and "taubar = 2.5: allowed range is [0, 1.78)" in out.stderr
+
+
+def test_run_controller_option_reaches_the_controller():
+    """--controller raibert really runs Raibert's step: hopping decays (the paper's finding)."""
+    out = _run_graph_with(["--controller", "raibert"], 4)
+    assert out.returncode == 0, out.stdout + out.stderr
+    hops = [ln for ln in out.stdout.splitlines() if ln.startswith("hop ")]
+    apex = [float(ln.split("apex")[1].split("m")[0]) for ln in hops]
+    assert len(apex) >= 4 and apex[-1] < 0.6 * apex[0], hops

@@ -54,7 +54,7 @@ def _fake_launch_modules(recorded):
             "launch_ros": ros, "launch_ros.actions": ros_actions}, args
 
 
-def test_launch_file_lists_the_launchers_nodes_and_parameters(monkeypatch):
+def test_launch_file_lists_the_launchers_nodes_and_parameters(monkeypatch, tmp_path):
     recorded = []
     fakes, args = _fake_launch_modules(recorded)
     for name, mod in fakes.items():
@@ -70,6 +70,12 @@ def test_launch_file_lists_the_launchers_nodes_and_parameters(monkeypatch):
         (s["package"], s["executable"]) for s in expected]
     assert [n["parameters"] for n in recorded] == [s["parameters"] for s in expected]
     # and ./hopper run starts exactly these executables with these parameters
-    cmds = node_commands(default_config(), "paper", 1)
+    import yaml
+
+    cmds = node_commands(default_config(), "raibert", 5, tmp_path)
     assert [c[0] for c in cmds] == ["plant", "estimator", "controller"]
-    assert cmds[2][1][-2:] == ["-p", "law:=paper"] and cmds[0][1][-2:] == ["-p", "seed:=1"]
+    overrides = yaml.safe_load((tmp_path / "overrides.yaml").read_text())
+    assert overrides == {"plant": {"ros__parameters": {"seed": 5}},
+                         "controller": {"ros__parameters": {"law": "raibert"}}}
+    assert all(c[1][-4:] == ["--params-file", str(default_config()), "--params-file",
+                             str(tmp_path / "overrides.yaml")] for c in cmds)

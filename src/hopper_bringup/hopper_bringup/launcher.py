@@ -37,17 +37,26 @@ def node_specs(params_file: str | Path, controller: str, seed: int) -> list[dict
     return specs
 
 
-def node_commands(params_file: Path, controller: str, seed: int) -> list[tuple[str, list[str]]]:
-    """The processes of the graph as ``ros2 run`` would start them."""
-    cmds = []
-    for spec in node_specs(params_file, controller, seed):
-        path, overrides = spec["parameters"]
-        args = [str(executable(spec["package"], spec["executable"])), "--ros-args",
-                "--params-file", path]
-        for key, value in overrides.items():
-            args += ["-p", f"{key}:={value}"]
-        cmds.append((spec["name"], args))
-    return cmds
+def write_overrides(directory: Path, overrides: dict[str, dict]) -> Path:
+    """A parameter file with per-node overrides. (A ``-p name:=value`` after ``--params-file``
+    does not override a value that the file sets for that node; a second file does.)"""
+    import yaml
+
+    path = Path(directory) / "overrides.yaml"
+    path.write_text(yaml.safe_dump({node: {"ros__parameters": values}
+                                    for node, values in overrides.items() if values}))
+    return path
+
+
+def node_commands(params_file: Path, controller: str, seed: int,
+                  workdir: Path) -> list[tuple[str, list[str]]]:
+    """The processes of the graph as ``ros2 run`` would start them: the configuration file,
+    then a file with the command line's overrides (written into ``workdir``)."""
+    specs = node_specs(params_file, controller, seed)
+    extra = write_overrides(workdir, {s["name"]: s["parameters"][1] for s in specs})
+    return [(s["name"], [str(executable(s["package"], s["executable"])), "--ros-args",
+                         "--params-file", str(params_file), "--params-file", str(extra)])
+            for s in specs]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     rows: list = []
     failed = None
     listener = _Listener(env, rows)  # listening before the graph starts: no hop is missed
-    for name, cmd in node_commands(cfg, args.controller, args.seed):
+    for name, cmd in node_commands(cfg, args.controller, args.seed, logdir):
         log = open(logdir / f"{name}.log", "wb")
         procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                        start_new_session=True)

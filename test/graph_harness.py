@@ -68,6 +68,8 @@ class Graph:
     def __post_init__(self) -> None:
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain),
                         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
+                        RMW_FASTRTPS_PUBLICATION_MODE=os.environ.get(
+                            "RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS"),
                         RCUTILS_COLORIZED_OUTPUT="0")
         self._context = None
         self.node = None

@@ -67,6 +67,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"hopper run: error: no such parameter file: {cfg}", file=sys.stderr)
         return 2
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), PYTHONUNBUFFERED="1",
+               # synchronous publishing skips a thread hop per message: about 1.4x the
+               # lockstep rate here (bench/bench_graph.py); a user's own setting wins
+               RMW_FASTRTPS_PUBLICATION_MODE=os.environ.get("RMW_FASTRTPS_PUBLICATION_MODE",
+                                                            "SYNCHRONOUS"),
                ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE",
                                                             "LOCALHOST"))
     logdir = Path(tempfile.mkdtemp(prefix="hopper-run-"))

@@ -48,25 +48,34 @@ class EstimatorConfig:
 
 
 class _KF:
+    """Position/velocity Kalman filter with a known acceleration input (scalar arithmetic: it
+    runs once per sample in the hot loop)."""
+
     def __init__(self, r: float) -> None:
-        self.x = np.zeros(2)
-        self.P = np.diag([1e-6, 1.0])
+        self.x = [0.0, 0.0]
+        self.P = [1e-6, 0.0, 1.0]  # p00, p01, p11
         self.r = r ** 2
         self.ready = False
 
     def step(self, meas: float, acc: float, dt: float, q: float) -> None:
         if not self.ready:
-            self.x[:] = meas, 0.0
+            self.x = [meas, 0.0]
             self.ready = True
             return
-        F = np.array([[1.0, dt], [0.0, 1.0]])
-        self.x = F @ self.x + np.array([0.5 * dt * dt, dt]) * acc
-        G = np.array([0.5 * dt * dt, dt])
-        self.P = F @ self.P @ F.T + np.outer(G, G) * q ** 2
-        s = self.P[0, 0] + self.r
-        k = self.P[:, 0] / s
-        self.x = self.x + k * (meas - self.x[0])
-        self.P = self.P - np.outer(k, self.P[0])
+        x0, x1 = self.x
+        p00, p01, p11 = self.P
+        # predict: F = [[1, dt], [0, 1]], G = [dt^2/2, dt]
+        x0 += dt * x1 + 0.5 * dt * dt * acc
+        x1 += dt * acc
+        g0, g1, qq = 0.5 * dt * dt, dt, q * q
+        p00, p01, p11 = (p00 + 2 * dt * p01 + dt * dt * p11 + g0 * g0 * qq,
+                         p01 + dt * p11 + g0 * g1 * qq, p11 + g1 * g1 * qq)
+        # update with the position measurement
+        s = p00 + self.r
+        k0, k1 = p00 / s, p01 / s
+        innov = meas - x0
+        self.x = [x0 + k0 * innov, x1 + k1 * innov]
+        self.P = [p00 - k0 * p00, p01 - k0 * p01, p11 - k1 * p01]
 
 
 class PhaseEstimator:
@@ -131,5 +140,5 @@ class PhaseEstimator:
         return self._est(t), events
 
     def _est(self, t: float) -> Estimate:
-        return Estimate(t, self.phase, float(self.kz.x[0]), float(self.kz.x[1]),
-                        float(self.kp.x[0]), float(self.kp.x[1]), self.hop)
+        return Estimate(t, self.phase, self.kz.x[0], self.kz.x[1], self.kp.x[0], self.kp.x[1],
+                        self.hop)

@@ -90,7 +90,7 @@ class Plant(Node):
     def publish_info(self) -> None:
         d = self.params.as_dict()
         self.pub_info.publish(PlantInfo(
-            header=rc._header(0.0), plant=PlantInfo.SIMULATION, node_name=self.get_name(),
+            header=rc.header(0.0), plant=PlantInfo.SIMULATION, node_name=self.get_name(),
             control_rate=self.rate, timing_mode=self.mode, parameter_names=list(d),
             parameter_values=list(d.values())))
 
@@ -98,11 +98,12 @@ class Plant(Node):
         """Publish the sample for the current sim time (and /clock)."""
         t, x = self.sim.t, self.sim.state
         values = self.sensors.sample(x, self.sim.phase)
-        self.pub_clock.publish(Clock(clock=rc.to_stamp(t)))
-        self.pub_sensors.publish(rc.sensors_msg(t, values, self.sim.applied_torque(),
-                                                self.sim.y[5]))
-        self.pub_truth.publish(rc.state_msg(t, x, self.sim.phase, self.sim.hops))
-        self.pub_joints.publish(rc.joint_state_msg(t, x, self.sim.applied_torque()))
+        hdr = rc.header(t)
+        applied = self.sim.applied_torque()
+        self.pub_clock.publish(Clock(clock=hdr.stamp))
+        self.pub_sensors.publish(rc.sensors_msg(hdr, values, applied, float(self.sim.y[5])))
+        self.pub_truth.publish(rc.state_msg(hdr, x, self.sim.phase, self.sim.hops))
+        self.pub_joints.publish(rc.joint_state_msg(hdr, x, applied))
         self.waiting_since = time.monotonic()
         self.sent[int(round(t * 1e9))] = self.waiting_since
         if len(self.sent) > 200:
@@ -226,7 +227,7 @@ class Plant(Node):
             + [KeyValue(key="sim_time", value=f"{self.sim.t:.6f}"),
                KeyValue(key="wall_time", value=f"{time.monotonic():.6f}")]
             + self.latency_stats())
-        self.pub_diag.publish(DiagnosticArray(header=rc._header(self.sim.t), status=[status]))
+        self.pub_diag.publish(DiagnosticArray(header=rc.header(self.sim.t), status=[status]))
 
 
     def latency_stats(self) -> list[KeyValue]:

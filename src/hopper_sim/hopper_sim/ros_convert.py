@@ -5,6 +5,7 @@ from __future__ import annotations
 from builtin_interfaces.msg import Time
 from hopper_msgs.msg import HopperState, LegSensors
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 
 from hopper_sim.model import Phase, State
 
@@ -22,26 +23,23 @@ def stamp_ns(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def sensors_msg(t: float, values: tuple[float, float, float, float], applied: float,
+def header(t: float) -> Header:
+    """The header every message of one sample shares (stamp = sample time)."""
+    return Header(stamp=to_stamp(t), frame_id="hopper")
+
+
+def sensors_msg(hdr: Header, values: tuple[float, float, float, float], applied: float,
                 commanded: float) -> LegSensors:
     z, p, omega, leg = values
-    return LegSensors(body_height=z, actuator_length=p, motor_velocity=omega, leg_length=leg,
-                      motor_torque=applied, commanded_torque=commanded,
-                      header=_header(t))
+    return LegSensors(header=hdr, body_height=z, actuator_length=p, motor_velocity=omega,
+                      leg_length=leg, motor_torque=applied, commanded_torque=commanded)
 
 
-def state_msg(t: float, x: State, phase: Phase, hops: int) -> HopperState:
-    return HopperState(header=_header(t), phase=int(phase), body_height=x.z,
-                       body_velocity=x.zdot, actuator_length=x.p, actuator_velocity=x.pdot,
-                       hop=hops)
+def state_msg(hdr: Header, x: State, phase: Phase, hops: int) -> HopperState:
+    return HopperState(header=hdr, phase=int(phase), body_height=x.z, body_velocity=x.zdot,
+                       actuator_length=x.p, actuator_velocity=x.pdot, hop=hops)
 
 
-def joint_state_msg(t: float, x: State, force: float) -> JointState:
-    return JointState(header=_header(t), name=["body_height", "actuator"], position=[x.z, x.p],
+def joint_state_msg(hdr: Header, x: State, force: float) -> JointState:
+    return JointState(header=hdr, name=["body_height", "actuator"], position=[x.z, x.p],
                       velocity=[x.zdot, x.pdot], effort=[0.0, force])
-
-
-def _header(t: float):  # noqa: ANN202 - std_msgs Header
-    from std_msgs.msg import Header
-
-    return Header(stamp=to_stamp(t), frame_id="hopper")

@@ -22,14 +22,20 @@ def executable(pkg: str, exe: str) -> Path:
     return Path(get_package_prefix(pkg)) / "lib" / pkg / exe
 
 
-def node_specs(params_file: str | Path, controller: str, seed: int) -> list[dict]:
+def node_specs(params_file: str | Path, controller: str, seed: int,
+               record: str | Path | None = None) -> list[dict]:
     """The graph: package, executable, node name and parameters (files and overrides) of every
     node. ``./hopper run`` and ``launch/hopper.launch.py`` both build from this."""
     specs = []
+    if record:  # first, so that it listens before the plant takes its first step
+        specs.append({"package": "hopper_bag", "executable": "recorder", "name": "recorder",
+                      "parameters": [str(params_file), {"output": str(record)}]})
     for pkg, exe in NODES:
         overrides: dict = {}
         if exe == "plant":
             overrides["seed"] = seed
+            if record:
+                overrides["wait_for_subscribers"] = 2  # estimator and recorder
         if exe == "controller":
             overrides["law"] = controller
         specs.append({"package": pkg, "executable": exe, "name": exe,
@@ -48,11 +54,11 @@ def write_overrides(directory: Path, overrides: dict[str, dict]) -> Path:
     return path
 
 
-def node_commands(params_file: Path, controller: str, seed: int,
-                  workdir: Path) -> list[tuple[str, list[str]]]:
+def node_commands(params_file: Path, controller: str, seed: int, workdir: Path,
+                  record: str | Path | None = None) -> list[tuple[str, list[str]]]:
     """The processes of the graph as ``ros2 run`` would start them: the configuration file,
     then a file with the command line's overrides (written into ``workdir``)."""
-    specs = node_specs(params_file, controller, seed)
+    specs = node_specs(params_file, controller, seed, record)
     extra = write_overrides(workdir, {s["name"]: s["parameters"][1] for s in specs})
     return [(s["name"], [str(executable(s["package"], s["executable"])), "--ros-args",
                          "--params-file", str(params_file), "--params-file", str(extra)])
@@ -78,7 +84,12 @@ def run(args: argparse.Namespace) -> int:
     rows: list = []
     failed = None
     listener = _Listener(env, rows)  # listening before the graph starts: no hop is missed
-    for name, cmd in node_commands(cfg, args.controller, args.seed, logdir):
+    record = Path(args.record).resolve() if args.record else None
+    if record is not None and record.exists():
+        print(f"hopper run: error: --record {record} exists; give a new directory",
+              file=sys.stderr)
+        return 2
+    for name, cmd in node_commands(cfg, args.controller, args.seed, logdir, record):
         log = open(logdir / f"{name}.log", "wb")
         procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                        start_new_session=True)
@@ -162,17 +173,19 @@ class _Listener:
 
 
 def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int]:
-    for p in procs.values():
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
+    """SIGINT to every node and wait; the recorder last, so that its bag has all that came."""
     codes = {}
-    for name, p in procs.items():
-        try:
-            p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-        codes[name] = p.returncode
+    for group in ([n for n in procs if n != "recorder"], [n for n in procs if n == "recorder"]):
+        for name in group:
+            if procs[name].poll() is None:
+                procs[name].send_signal(signal.SIGINT)
+        for name in group:
+            try:
+                procs[name].wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                procs[name].kill()
+                procs[name].wait()
+            codes[name] = procs[name].returncode
     return codes
 
 
@@ -196,6 +209,7 @@ def add_subcommands(sub) -> None:  # noqa: ANN001
     r.add_argument("--duration", type=float, default=10.0, help="simulated seconds")
     r.add_argument("--params", help="one YAML for all nodes (default: embedded)")
     r.add_argument("--seed", type=int, default=1, help="sensor noise seed")
+    r.add_argument("--record", metavar="DIR", help="record a rosbag2 (MCAP) bag into DIR (new)")
     r.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "42")))
     r.add_argument("--wall-limit", type=float, default=600.0, help="give up after [s]")
     r.set_defaults(func=run)

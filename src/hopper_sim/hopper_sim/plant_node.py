@@ -40,6 +40,9 @@ class Plant(Node):
                                      "lockstep: wall time to wait for a command [s]", 0.001, 60.0)
             self.pace = declare(self, "degraded_pace", 1.0, "lockstep without commands: "
                                 "zero-torque sim seconds per wall second", 0.01, 10.0)
+            self.listeners = declare(self, "wait_for_subscribers", 1,
+                                     "lockstep starts once this many nodes read /hopper/sensors "
+                                     "(2 with a recorder)")
             noise = declare(self, "sensor_noise", True, "encoder quantisation and pot noise")
             seed = declare(self, "seed", 1, "sensor noise seed")
             if self.mode not in ("lockstep", "realtime"):
@@ -158,7 +161,7 @@ class Plant(Node):
         if self.paused:
             return
         if not self.started:
-            if (self.pub_sensors.get_subscription_count() > 0
+            if (self.pub_sensors.get_subscription_count() >= self.listeners
                     and self.count_publishers("/hopper/torque_command") > 0):
                 self.started = True
                 self.publish_sample()

@@ -1,0 +1,83 @@
+"""``ros2 run hopper_bag recorder --ros-args -p output:=DIR``: record topics into a rosbag2
+(MCAP) directory. Messages are taken serialized (no deserialize/serialize round trip); the log
+time is the receive time, the messages' own header stamps keep the sample time."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from hopper_bag.writer import BagWriter, qos_dict
+
+DEFAULT_TOPICS = [
+    ("/hopper/sensors", "hopper_msgs/msg/LegSensors"),
+    ("/hopper/torque_command", "hopper_msgs/msg/TorqueCommand"),
+    ("/hopper/state", "hopper_msgs/msg/HopperState"),
+    ("/hopper/events", "hopper_msgs/msg/PhaseEvent"),
+    ("/hopper/hop_summary", "hopper_msgs/msg/HopSummary"),
+    ("/hopper/sim/truth", "hopper_msgs/msg/HopperState"),
+    ("/hopper/plant_info", "hopper_msgs/msg/PlantInfo"),
+    ("/joint_states", "sensor_msgs/msg/JointState"),
+    ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
+    ("/clock", "rosgraph_msgs/msg/Clock"),
+]
+LATCHED = {"/hopper/plant_info", "/hopper/hop_summary"}
+
+
+def _msg_class(type_name: str):  # noqa: ANN202
+    import importlib
+
+    pkg, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+class Recorder(Node):
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        out = self.declare_parameter("output", "").value
+        topics = self.declare_parameter("topics", [t for t, _ in DEFAULT_TOPICS]).value
+        known = dict(DEFAULT_TOPICS)
+        unknown = [t for t in topics if t not in known]
+        if not out or unknown:
+            self.get_logger().fatal(
+                "parameter output (a new bag directory) is required" if not out else
+                f"topics: unknown {unknown}; allowed: {', '.join(known)}")
+            raise SystemExit(2)
+        self.bag = BagWriter(out)
+        for topic in topics:
+            latched = topic in LATCHED
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                             else DurabilityPolicy.VOLATILE)
+            self.bag.add_topic(topic, known[topic], [qos_dict(
+                durability="transient_local" if latched else "volatile", depth=1000)])
+            self.create_subscription(_msg_class(known[topic]), topic,
+                                     lambda data, topic=topic: self.on_message(topic, data),
+                                     qos, raw=True)
+        self.get_logger().info(f"recording {len(topics)} topics into {out}")
+
+    def on_message(self, topic: str, data: bytes) -> None:
+        """Serialized message -> bag, stamped with its receive time."""
+        self.bag.write(topic, data, time.time_ns())
+
+
+def main(args: list[str] | None = None) -> None:
+    # SIGTERM finishes the bag like Ctrl-C does
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = Recorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.bag.close()
+            node.destroy_node()
+        rclpy.try_shutdown()

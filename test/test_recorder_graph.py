@@ -9,7 +9,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from graph_harness import Graph
 
 
-def _record(tmp_path, seconds: float):
+def _record(tmp_path, seconds: float, kill_recorder: bool = False):
     from hopper_bringup.cli import default_config
 
     cfg = str(default_config())
@@ -25,6 +25,8 @@ def _record(tmp_path, seconds: float):
     procs += [g.start("hopper_control", n, "--params-file", cfg) for n in
               ("estimator", "controller")]
     assert g.spin_until(lambda: truth and truth[-1].header.stamp.sec >= seconds, timeout=120)
+    if kill_recorder:
+        g.kill(rec)  # mid-run, no chance to finish the file
     for p in procs:  # the graph first, so that nothing more is published
         g.stop(p)
     return g, rec, bag
@@ -63,3 +65,25 @@ def test_recorded_bag_reads_back_with_rosbags_complete(tmp_path):
         assert all(b - a == 1_000_000 for a, b in zip(stamps, stamps[1:]))
     assert counts["/hopper/torque_command"] >= counts["/hopper/state"] - 5
     assert counts["/hopper/plant_info"] == 1 and counts["/hopper/hop_summary"] >= 3
+
+
+def test_sigkilled_recording_is_repaired(tmp_path):
+    import subprocess
+    import sys
+
+    from rosbags.highlevel import AnyReader
+
+    g, rec, bag = _record(tmp_path, 3, kill_recorder=True)
+    g.close()
+    assert not (bag / "metadata.yaml").exists()
+    out = subprocess.run([sys.executable, "-m", "hopper_bringup.cli", "bag", "repair", str(bag)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    with AnyReader([bag]) as reader:
+        stamps = [reader.deserialize(raw, c.msgtype).header.stamp
+                  for c, _t, raw in reader.messages() if c.topic == "/hopper/sensors"]
+    t = [s.sec + s.nanosec * 1e-9 for s in stamps]
+    # everything up to the last finished chunk: at most about a second is lost
+    assert t and t[-1] > 3.0 - 1.2, t[-1]
+    assert all(abs((b - a) - 1e-3) < 1e-9 for a, b in zip(t, t[1:]))
+    assert (bag / "run1_0.mcap.damaged").exists()

@@ -69,6 +69,21 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bag(args: argparse.Namespace) -> int:
+    from hopper_bag.repair import BagError, repair
+
+    try:
+        counts = repair(args.bag)
+    except (BagError, FileNotFoundError) as exc:
+        print(f"hopper bag repair: error: {exc}", file=sys.stderr)
+        return 2
+    total = sum(counts.values())
+    print(f"hopper bag repair: {args.bag}: {total} messages recovered")
+    for topic, n in counts.items():
+        print(f"  {topic}: {n}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hopper", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -81,6 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--params", help="parameter YAML (default: the embedded configuration)")
     s.add_argument("--json", action="store_true", help="one JSON object per completed hop")
     s.set_defaults(func=_simulate)
+    b = sub.add_parser("bag", help="bag tools: repair DIR (recover a killed recording)")
+    b.add_argument("action", choices=["repair"])
+    b.add_argument("bag", help="rosbag2 directory")
+    b.set_defaults(func=_bag)
     try:
         from hopper_bringup import launcher
 

@@ -84,6 +84,66 @@ def _bag(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stability(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from hopper_sim.hybrid import TorqueLaw
+    from hopper_sim.stability import ReturnMap, cycle_for_paper_law
+
+    cfg = Path(args.params) if args.params else default_config()
+    params = params_from_yaml(cfg, "plant") if cfg.exists() else HopperParams()
+    ctrl = load_yaml_section(cfg, "controller") if cfg.exists() else {}
+    gains = PaperGains(
+        taubar=args.taubar if args.taubar is not None else float(ctrl.get("taubar", 1.2)),
+        kp=args.kp if args.kp is not None else float(ctrl.get("kp", 80.0)),
+        kd=args.kd if args.kd is not None else float(ctrl.get("kd", 10.0)))
+    gains.validate(params)
+    r = cycle_for_paper_law(params, gains.taubar, gains.kp, gains.kd)
+    zd, p, pd = r.fixed_point
+    mags = np.abs(r.multipliers)
+    print(f"hopper stability: paper law, taubar {gains.taubar} Nm, kp {gains.kp}, kd {gains.kd}")
+    print(f"fixed point of the touchdown map: zdot {zd:.6f} m/s, p {p * 1e3:.4f} mm, "
+          f"pdot {pd * 1e3:.4f} mm/s (residual {r.residual:.1e}, {r.iterations} Newton steps)")
+    print(f"apex of the cycle: {r.apex_height - params.l0:.5f} m above l0")
+    print("Floquet multipliers: " + ", ".join(f"{m:.5g}" for m in r.multipliers)
+          + f"  (largest |.| {mags.max():.5f})")
+    print(f"limit cycle: {'STABLE' if r.stable else 'UNSTABLE'}; a perturbation shrinks by "
+          f"{mags.max():.3f} per hop, to 1 % in {np.log(0.01) / np.log(mags.max()):.0f} hops"
+          if r.stable else f"limit cycle: UNSTABLE (largest multiplier {mags.max():.3f})")
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        pmap = ReturnMap(params, TorqueLaw.paper(params, gains.taubar, gains.kp, gains.kd,
+                                                 p_ref=params.p_min))
+        v = np.linspace(zd * 1.35, zd * 0.65, 41)
+        nxt = [pmap(np.array([x, p, pd]))[0] for x in v]
+        w = r.fixed_point + np.array([0.3 * zd, 0.0, 0.0])
+        cob = [w[0]]
+        for _ in range(12):
+            w = pmap(w)
+            cob.append(w[0])
+        fig, ax = plt.subplots(figsize=(6, 5.5))
+        ax.plot(-v, [-x for x in nxt], label="return map (p, pdot at the fixed point)")
+        ax.plot(-v, -v, "k--", lw=0.8, label="identity")
+        cx, cy = [-cob[0]], [-cob[0]]
+        for a, b in zip(cob, cob[1:]):  # cobweb: up to the map, across to the identity
+            cx += [-a, -b]
+            cy += [-b, -b]
+        ax.plot(cx, cy, color="C1", lw=0.8, label="hops from a perturbed start")
+        ax.plot([-zd], [-zd], "o", color="C3", label=f"fixed point, |lambda|max {mags.max():.3f}")
+        ax.set_xlabel("touchdown speed of hop j, -zdot_j [m/s]")
+        ax.set_ylabel("touchdown speed of hop j+1 [m/s]")
+        ax.set_title(f"Touchdown return map, paper law taubar {gains.taubar} Nm")
+        ax.legend(loc="upper left", fontsize=8)
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=120)
+        print(f"plot: {args.plot}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="hopper", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -96,6 +156,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--params", help="parameter YAML (default: the embedded configuration)")
     s.add_argument("--json", action="store_true", help="one JSON object per completed hop")
     s.set_defaults(func=_simulate)
+    st = sub.add_parser("stability", help="fixed point and Floquet multipliers of the cycle")
+    st.add_argument("--taubar", type=float, help="stance torque level [Nm]")
+    st.add_argument("--kp", type=float, help="flight PD stiffness [Nm/m]")
+    st.add_argument("--kd", type=float, help="flight PD damping [Nms/m]")
+    st.add_argument("--params", help="parameter YAML (default: the embedded configuration)")
+    st.add_argument("--plot", help="write the return map with its fixed point to this PNG")
+    st.set_defaults(func=_stability)
     b = sub.add_parser("bag", help="bag tools: repair DIR (recover a killed recording)")
     b.add_argument("action", choices=["repair"])
     b.add_argument("bag", help="rosbag2 directory")

@@ -2,6 +2,8 @@
 
 import signal
 
+import numpy as np
+import pytest
 import yaml
 from hopper_msgs.msg import HopperState
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -32,16 +34,24 @@ def _record(tmp_path, seconds: float, kill_recorder: bool = False):
     return g, rec, bag
 
 
-def test_recorded_bag_reads_back_with_rosbags_complete(tmp_path):
-    from rosbags.highlevel import AnyReader
-
-    g, rec, bag = _record(tmp_path, 3)
+@pytest.fixture(scope="module")
+def recorded_bag(tmp_path_factory):
+    """A 4 s run through the real graph, recorded, the recorder stopped with SIGTERM."""
+    tmp = tmp_path_factory.mktemp("rec")
+    g, rec, bag = _record(tmp, 4)
     try:
-        rec.popen.send_signal(signal.SIGINT)
+        rec.popen.send_signal(signal.SIGTERM)
         rec.popen.wait(timeout=20)
         assert rec.popen.returncode == 0, rec.stderr()
     finally:
         g.close()
+    return bag
+
+
+def test_recorded_bag_reads_back_with_rosbags_complete(recorded_bag):
+    from rosbags.highlevel import AnyReader
+
+    bag = recorded_bag
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
     assert meta["ros_distro"] == "jazzy" and meta["relative_file_paths"] == ["run1_0.mcap"]
@@ -61,8 +71,13 @@ def test_recorded_bag_reads_back_with_rosbags_complete(tmp_path):
                     assert 0.0 < msg.body_height < 1.0
         assert seen == {k: v for k, v in counts.items() if v}, (seen, counts)
         # nothing lost: every 1 ms sample from the first recorded to the last is there
-        assert len(stamps) > 2500
+        assert len(stamps) > 3500
         assert all(b - a == 1_000_000 for a, b in zip(stamps, stamps[1:]))
+    # the other 1 kHz streams are complete too: one message per sample, same counts
+    assert counts["/hopper/sim/truth"] == counts["/hopper/sensors"]
+    assert counts["/joint_states"] == counts["/clock"] == counts["/hopper/sensors"]
+    # the estimator answers every sample but perhaps the one in flight when the graph stopped
+    assert counts["/hopper/sensors"] - 1 <= counts["/hopper/state"] <= counts["/hopper/sensors"]
     assert counts["/hopper/torque_command"] >= counts["/hopper/state"] - 5
     assert counts["/hopper/plant_info"] == 1 and counts["/hopper/hop_summary"] >= 3
 
@@ -85,5 +100,47 @@ def test_sigkilled_recording_is_repaired(tmp_path):
     t = [s.sec + s.nanosec * 1e-9 for s in stamps]
     # everything up to the last finished chunk: at most about a second is lost
     assert t and t[-1] > 3.0 - 1.2, t[-1]
-    assert all(abs((b - a) - 1e-3) < 1e-9 for a, b in zip(t, t[1:]))
+    gaps = [(a, b) for a, b in zip(t, t[1:]) if abs((b - a) - 1e-3) > 1e-9]
+    assert not gaps, gaps[:5]
     assert (bag / "run1_0.mcap.damaged").exists()
+
+
+def test_analyze_recomputes_hops_that_agree_with_truth(recorded_bag, tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "an"
+    res = subprocess.run([sys.executable, "-m", "hopper_bringup.cli", "analyze",
+                          str(recorded_bag), "--out", str(out)], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    for name in ("hops.csv", "hops_truth.csv", "index.html", "height_actuator.png",
+                 "energy.png", "torque.png", "power.png", "energy_per_stance.png",
+                 "elastic_energy.png", "torque_speed.png", "return_map.png"):
+        assert (out / name).stat().st_size > 500, name
+    sens = np.genfromtxt(out / "hops.csv", delimiter=",", names=True)
+    true = np.genfromtxt(out / "hops_truth.csv", delimiter=",", names=True)
+    n = min(len(sens), len(true))
+    assert n >= 6
+    # within the sensor model's accuracy (25 um encoder on z, 1 ms samples)
+    assert np.max(np.abs(sens["apex_height"][:n] - true["apex_height"][:n])) < 2e-4
+    assert np.max(np.abs(sens["stance_duration"][:n] - true["stance_duration"][:n])) <= 2.5e-3
+    assert np.max(np.abs(sens["touchdown_velocity"][:n] - true["touchdown_velocity"][:n])) < 0.02
+    assert np.max(np.abs(sens["liftoff_velocity"][:n] - true["liftoff_velocity"][:n])) < 0.02
+    assert np.allclose(sens["motor_energy"][:n], true["motor_energy"][:n], rtol=0.03)
+    assert "against the controller's summaries" in res.stdout
+
+
+def test_analyze_says_what_a_bag_lacks(tmp_path):
+    import subprocess
+    import sys
+
+    from hopper_bag.writer import BagWriter
+
+    bag = tmp_path / "empty"
+    w = BagWriter(bag)
+    w.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+    w.close()
+    res = subprocess.run([sys.executable, "-m", "hopper_bringup.cli", "analyze", str(bag)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "no /hopper/sensors messages" in res.stderr

@@ -69,6 +69,34 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _analyze(args: argparse.Namespace) -> int:
+    from hopper_bag.analysis import AnalysisError, analyse
+
+    out = Path(args.out) if args.out else Path(args.bag).with_name(Path(args.bag).name +
+                                                                   "_analysis")
+    try:
+        res = analyse(args.bag, out)
+    except (AnalysisError, FileNotFoundError) as exc:
+        print(f"hopper analyze: error: {exc}", file=sys.stderr)
+        return 2
+    hops = res["hops"]
+    l0 = 0.595
+    print(f"{'hop':>4} {'t_td':>7} {'v_td':>7} {'v_lo':>6} {'stance':>7} {'flight':>7} "
+          f"{'apex-l0':>8} {'E':>7} {'P_mean':>7} {'P_peak':>7} {'tau_pk':>6}")
+    for h in hops:
+        print(f"{h.hop:>4} {h.t_touchdown:7.3f} {h.touchdown_velocity:7.3f} "
+              f"{h.liftoff_velocity:6.3f} {h.stance_duration:7.3f} {h.flight_duration:7.3f} "
+              f"{h.apex_height - l0:8.4f} {h.motor_energy:7.2f} {h.mean_stance_power:7.1f} "
+              f"{h.peak_power:7.1f} {h.peak_torque:6.2f}")
+    if res["comparison"]:
+        worst = max(abs(c["apex_diff"]) for c in res["comparison"])
+        worst_e = max(abs(c["energy_diff"]) for c in res["comparison"])
+        print(f"against the controller's summaries ({len(res['comparison'])} hops): apex within "
+              f"{worst * 1e3:.2f} mm, stance energy within {worst_e:.3f} J")
+    print(f"wrote {out}/hops.csv, {len(res['figures'])} figures and {out}/index.html")
+    return 0
+
+
 def _bag(args: argparse.Namespace) -> int:
     from hopper_bag.repair import BagError, repair
 
@@ -163,6 +191,10 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--params", help="parameter YAML (default: the embedded configuration)")
     st.add_argument("--plot", help="write the return map with its fixed point to this PNG")
     st.set_defaults(func=_stability)
+    an = sub.add_parser("analyze", help="per-hop table and figures from a recorded bag")
+    an.add_argument("bag", help="rosbag2 directory or .mcap file")
+    an.add_argument("--out", help="output folder (default: <bag>_analysis)")
+    an.set_defaults(func=_analyze)
     b = sub.add_parser("bag", help="bag tools: repair DIR (recover a killed recording)")
     b.add_argument("action", choices=["repair"])
     b.add_argument("bag", help="rosbag2 directory")

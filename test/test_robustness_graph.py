@@ -68,8 +68,12 @@ def test_controller_killed_mid_stance_then_restarted(tmp_path):
         # the plant waits its wall-clock timeout, then runs on with zero torque
         assert g.spin_until(lambda: _t(truth[-1]) > t_kill + 0.4, timeout=60), _t(truth[-1])
         assert time.monotonic() - wall_kill < 30  # nothing hangs: about real time
-        after = [m for m in sensors if t_kill + 0.002 < _t(m) <= t_kill + 0.4]
-        assert after and all(m.motor_torque == 0.0 for m in after)
+        # zero torque from the first sample the dead controller did not answer (this process
+        # sees the truth a few samples late, so t_kill is a little early)
+        after = [m for m in sensors if t_kill < _t(m) <= t_kill + 0.4]
+        first = next(i for i, m in enumerate(after) if m.motor_torque == 0.0)
+        assert _t(after[first]) - t_kill < 0.05
+        assert all(m.motor_torque == 0.0 for m in after[first:])
         before = _apexes(truth, t_kill - 1.0, t_kill)
         assert before, (t_kill, _t(truth[0]))
         g.start("hopper_control", "controller", "--params-file", cfg)

@@ -7,12 +7,11 @@ from __future__ import annotations
 import signal
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_bag.writer import BagWriter, qos_dict
+from hopper_sim.node_params import spin
 
 DEFAULT_TOPICS = [
     ("/hopper/sensors", "hopper_msgs/msg/LegSensors"),
@@ -61,6 +60,10 @@ class Recorder(Node):
                                      qos, raw=True)
         self.get_logger().info(f"recording {len(topics)} topics into {out}")
 
+    def on_exit(self) -> None:
+        """Finish the bag: summary, statistics, metadata.yaml."""
+        self.bag.close()
+
     def on_message(self, topic: str, data: bytes) -> None:
         """Serialized message -> bag, stamped with its receive time."""
         self.bag.write(topic, data, time.time_ns())
@@ -69,15 +72,4 @@ class Recorder(Node):
 def main(args: list[str] | None = None) -> None:
     # SIGTERM finishes the bag like Ctrl-C does
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Recorder()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.bag.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin(Recorder, args)

@@ -25,7 +25,8 @@ def default_config() -> Path:
     return Path(__file__).resolve().parents[1] / "config" / "default.yaml"
 
 
-def _simulate(args: argparse.Namespace) -> int:
+def _model_and_gains(args: argparse.Namespace) -> tuple[Path, HopperParams, PaperGains]:
+    """Model parameters and the paper law's gains: the YAML, overridden by the flags."""
     cfg = Path(args.params) if args.params else default_config()
     params = params_from_yaml(cfg, "plant") if cfg.exists() else HopperParams()
     ctrl = load_yaml_section(cfg, "controller") if cfg.exists() else {}
@@ -33,6 +34,12 @@ def _simulate(args: argparse.Namespace) -> int:
         taubar=args.taubar if args.taubar is not None else float(ctrl.get("taubar", 1.2)),
         kp=args.kp if args.kp is not None else float(ctrl.get("kp", 80.0)),
         kd=args.kd if args.kd is not None else float(ctrl.get("kd", 10.0)))
+    gains.validate(params)
+    return cfg, params, gains
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    cfg, params, gains = _model_and_gains(args)
     plant = load_yaml_section(cfg, "plant") if cfg.exists() else {}
     drop = args.drop_height if args.drop_height is not None else float(
         plant.get("drop_height", 0.70))
@@ -118,14 +125,7 @@ def _stability(args: argparse.Namespace) -> int:
     from hopper_sim.hybrid import TorqueLaw
     from hopper_sim.stability import ReturnMap, cycle_for_paper_law
 
-    cfg = Path(args.params) if args.params else default_config()
-    params = params_from_yaml(cfg, "plant") if cfg.exists() else HopperParams()
-    ctrl = load_yaml_section(cfg, "controller") if cfg.exists() else {}
-    gains = PaperGains(
-        taubar=args.taubar if args.taubar is not None else float(ctrl.get("taubar", 1.2)),
-        kp=args.kp if args.kp is not None else float(ctrl.get("kp", 80.0)),
-        kd=args.kd if args.kd is not None else float(ctrl.get("kd", 10.0)))
-    gains.validate(params)
+    _cfg, params, gains = _model_and_gains(args)
     r = cycle_for_paper_law(params, gains.taubar, gains.kp, gains.kd)
     zd, p, pd = r.fixed_point
     mags = np.abs(r.multipliers)

@@ -4,16 +4,14 @@ from __future__ import annotations
 
 import time
 
-import rclpy
 from hopper_msgs.msg import HopperState, HopSummary, PhaseEvent, TorqueCommand
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_control.laws import LawConfig, TorqueController
 from hopper_sim.model import Phase
-from hopper_sim.node_params import ParameterError, declare, declare_model, fail
+from hopper_sim.node_params import ParameterError, declare, declare_model, fail, spin
 from hopper_sim.ros_convert import from_stamp, to_stamp
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -111,14 +109,4 @@ class Controller(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Controller()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin(Controller, args)

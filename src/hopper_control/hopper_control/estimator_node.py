@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import rclpy
 from hopper_msgs.msg import HopperState, LegSensors, PhaseEvent
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from hopper_control.estimator import EstimatorConfig, PhaseEstimator
-from hopper_sim.node_params import ParameterError, declare, declare_model, fail
+from hopper_sim.node_params import ParameterError, declare, declare_model, fail, spin
 from hopper_sim.ros_convert import from_stamp
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -50,14 +48,4 @@ class Estimator(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Estimator()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin(Estimator, args)

@@ -26,9 +26,31 @@ def declare_model(node) -> HopperParams:  # noqa: ANN001
     return HopperParams(**values)
 
 
+def spin(factory, args: list[str] | None = None) -> None:  # noqa: ANN001
+    """Jazzy's node main: init, spin until Ctrl-C or shutdown, always clean up.
+
+    ``factory()`` builds the node; ``on_exit(node)``, if the node has it, runs before the node
+    is destroyed (e.g. the recorder finishing its bag)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            getattr(node, "on_exit", lambda: None)()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
 def fail(node, exc: Exception) -> None:  # noqa: ANN001
     node.get_logger().fatal(f"bad parameter: {exc}")
     raise SystemExit(2) from exc
 
 
-__all__ = ["declare", "declare_model", "fail", "ParameterError"]
+__all__ = ["declare", "declare_model", "fail", "spin", "ParameterError"]

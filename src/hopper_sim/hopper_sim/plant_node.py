@@ -6,10 +6,8 @@ import math
 import time
 from collections import OrderedDict, deque
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hopper_msgs.msg import HopperState, LegSensors, PlantInfo, TorqueCommand
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -19,7 +17,7 @@ from std_srvs.srv import SetBool, Trigger
 from hopper_sim import ros_convert as rc
 from hopper_sim.hybrid import HybridSimulator
 from hopper_sim.model import ModelError, State
-from hopper_sim.node_params import ParameterError, declare, declare_model, fail
+from hopper_sim.node_params import ParameterError, declare, declare_model, fail, spin
 from hopper_sim.sensors import SensorModel, SensorSampler
 
 ABSURD_TORQUE = 10.0  # x tau_hat: a command beyond this is rejected, not merely saturated
@@ -246,14 +244,4 @@ class Plant(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Plant()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin(Plant, args)

@@ -4,7 +4,6 @@ time is the receive time, the messages' own header stamps keep the sample time."
 
 from __future__ import annotations
 
-import signal
 import time
 
 from rclpy.node import Node
@@ -70,6 +69,4 @@ class Recorder(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    # SIGTERM finishes the bag like Ctrl-C does
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
-    spin(Recorder, args)
+    spin(Recorder, args)  # Ctrl-C and SIGTERM both finish the bag (on_exit)

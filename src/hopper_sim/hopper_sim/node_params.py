@@ -27,23 +27,36 @@ def declare_model(node) -> HopperParams:  # noqa: ANN001
 
 
 def spin(factory, args: list[str] | None = None) -> None:  # noqa: ANN001
-    """Jazzy's node main: init, spin until Ctrl-C or shutdown, always clean up.
+    """Jazzy's node main, with a graceful stop: SIGINT and SIGTERM only set a flag, the callback
+    that runs finishes (a plant step is never cut in half, a KeyboardInterrupt never lands in
+    compiled code), then the node is cleaned up and the process exits 0.
 
-    ``factory()`` builds the node; ``on_exit(node)``, if the node has it, runs before the node
-    is destroyed (e.g. the recorder finishing its bag)."""
+    ``factory()`` builds the node; ``on_exit()``, if the node has it, runs before the node is
+    destroyed (the recorder finishes its bag there)."""
+    import signal
+    import time
+
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args)
+    stop: list[int] = []
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(1))
     node = None
     try:
         node = factory()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
         pass
     finally:
         if node is not None:
             getattr(node, "on_exit", lambda: None)()
+            time.sleep(0.2)  # let the reliable writers deliver what they last sent
             node.destroy_node()
         rclpy.try_shutdown()
 

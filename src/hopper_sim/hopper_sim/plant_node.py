@@ -139,8 +139,8 @@ class Plant(Node):
         if self.mode == "realtime":
             if stamp > now or now - stamp > self.timeout * 1e9:
                 self.counts["stale_stamp"] += 1
-            elif ok:
-                self.cmd, self.cmd_t = msg.torque, self.sim.t
+            elif ok:  # fresh for command_timeout after the sample it answers
+                self.cmd, self.cmd_t = msg.torque, stamp * 1e-9
             return
         if self.degraded and ok and 0 <= now - stamp <= 0.05e9:
             # a controller answers again: back to strict lockstep from the current sample

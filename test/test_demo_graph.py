@@ -63,3 +63,23 @@ def test_run_controller_option_reaches_the_controller():
     hops = [ln for ln in out.stdout.splitlines() if ln.startswith("hop ")]
     apex = [float(ln.split("apex")[1].split("m")[0]) for ln in hops]
     assert len(apex) >= 4 and apex[-1] < 0.6 * apex[0], hops
+
+
+def test_run_record_writes_a_complete_bag(tmp_path):
+    """./hopper run --record: the launcher's Ctrl-C path finishes the bag (metadata included)."""
+    import yaml
+
+    bag = tmp_path / "rec"
+    out = _run_graph_with(["--record", str(bag)], 2)
+    assert out.returncode == 0, out.stdout + out.stderr
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["topics_with_message_count"]}
+    assert counts["/hopper/sensors"] >= 2000 and counts["/hopper/hop_summary"] >= 3
+    # the plant waited for the recorder: the bag starts with the drop (the first sample)
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        first = next(reader.deserialize(raw, c.msgtype) for c, _t, raw in reader.messages()
+                     if c.topic == "/hopper/sensors")
+    assert (first.header.stamp.sec, first.header.stamp.nanosec) == (0, 0)

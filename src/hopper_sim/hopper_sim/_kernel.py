@@ -78,6 +78,15 @@ def _gram2(V: np.ndarray, Qm: np.ndarray, Qd: np.ndarray, t: float) -> tuple[flo
 
 
 @njit(cache=True)
+def _poly(V: np.ndarray, t: float) -> np.ndarray:
+    """y(t) = sum_k t^k V[k] (Horner, row-wise)."""
+    y = np.zeros(V.shape[1])
+    for k in range(V.shape[0] - 1, -1, -1):
+        y = y * t + V[k]
+    return y
+
+
+@njit(cache=True)
 def advance_mode(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
                  GP: np.ndarray, GAP: np.ndarray, C: np.ndarray, S: np.ndarray, GS: np.ndarray,
                  Qm: np.ndarray, Qd: np.ndarray):  # noqa: ANN201
@@ -153,22 +162,15 @@ def advance_mode(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarra
             if roots[i] < t_first:
                 t_first = roots[i]
         V = (S @ y).reshape(order, ny)
+        t_piece = step if t_first == np.inf else t_first
+        a, b = _gram2(V, Qm, Qd, t_piece)
+        work += a
+        damp += b
+        y_new = _poly(V, t_piece)
         if t_first == np.inf:
-            a, b = _gram2(V, Qm, Qd, step)
-            work += a
-            damp += b
-            y_new = np.zeros(ny)
-            for kk in range(order - 1, -1, -1):
-                y_new = y_new * step + V[kk]
             y = y_new
             t += step
             continue
-        a, b = _gram2(V, Qm, Qd, t_first)
-        work += a
-        damp += b
-        y_new = np.zeros(ny)
-        for kk in range(order - 1, -1, -1):
-            y_new = y_new * t_first + V[kk]
         for i in range(n_g):
             hits[i] = roots[i] <= t_first + 1e-12
         return True, t + t_first, y_new, work, damp, hits

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import OrderedDict, deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from hopper_msgs.msg import HopperState, LegSensors, PlantInfo, TorqueCommand
@@ -15,12 +14,12 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from hopper_sim import ros_convert as rc
+from hopper_sim.command_gate import CommandGate
 from hopper_sim.hybrid import HybridSimulator
 from hopper_sim.model import ModelError, State
 from hopper_sim.node_params import ParameterError, declare, declare_model, fail, spin
 from hopper_sim.sensors import SensorModel, SensorSampler
 
-ABSURD_TORQUE = 10.0  # x tau_hat: a command beyond this is rejected, not merely saturated
 STEP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -53,11 +52,9 @@ class Plant(Node):
         self.dt = 1.0 / self.rate
         self.sim = HybridSimulator(self.params)
         self.sensors = SensorSampler(self.params, SensorModel(enabled=noise, seed=seed), self.dt)
-        self.counts = {"rejected_nonfinite": 0, "rejected_absurd": 0, "stale_stamp": 0,
-                       "timeouts": 0, "steps": 0, "late_ticks": 0}
+        self.gate = CommandGate(self.params.tau_hat, self.dt)
+        self.counts = self.gate.counts
         self.rt_origin: float | None = None
-        self.sent: OrderedDict[int, float] = OrderedDict()  # sample stamp -> wall time sent
-        self.latency: deque[float] = deque(maxlen=200_000)  # s, sample -> its command
         self.paused = False
         self.pub_sensors = self.create_publisher(LegSensors, "/hopper/sensors", STEP_QOS)
         self.pub_truth = self.create_publisher(HopperState, "/hopper/sim/truth", STEP_QOS)
@@ -106,9 +103,7 @@ class Plant(Node):
         self.pub_truth.publish(rc.state_msg(hdr, x, self.sim.phase, self.sim.hops))
         self.pub_joints.publish(rc.joint_state_msg(hdr, x, applied))
         self.waiting_since = time.monotonic()
-        self.sent[int(round(t * 1e9))] = self.waiting_since
-        if len(self.sent) > 200:
-            self.sent.popitem(last=False)
+        self.gate.sample_sent(int(round(t * 1e9)), self.waiting_since)
 
     def step(self, torque: float) -> None:
         try:
@@ -119,22 +114,11 @@ class Plant(Node):
             self.reset()
         self.counts["steps"] += 1
 
-    def valid(self, torque: float) -> bool:
-        if not math.isfinite(torque):
-            self.counts["rejected_nonfinite"] += 1
-            return False
-        if abs(torque) > ABSURD_TORQUE * self.params.tau_hat:
-            self.counts["rejected_absurd"] += 1
-            return False
-        return True
-
     def on_command(self, msg: TorqueCommand) -> None:
         """Lockstep: a command for the current sample advances the plant; realtime: hold it."""
-        ok = self.valid(msg.torque)
+        ok = self.gate.valid(msg.torque)
         stamp = rc.stamp_ns(msg.header.stamp)
-        sent = self.sent.pop(stamp, None)
-        if sent is not None:
-            self.latency.append(time.monotonic() - sent)
+        self.gate.command_received(stamp, time.monotonic())
         now = int(round(self.sim.t * 1e9))
         if self.mode == "realtime":
             if stamp > now or now - stamp > self.timeout * 1e9:
@@ -219,28 +203,16 @@ class Plant(Node):
         return res
 
     def publish_diagnostics(self) -> None:
+        """Counters and latencies once a second on /diagnostics."""
         bad = self.counts["rejected_nonfinite"] + self.counts["rejected_absurd"]
+        values = {**self.gate.stats(), "sim_time": f"{self.sim.t:.6f}",
+                  "wall_time": f"{time.monotonic():.6f}"}
         status = DiagnosticStatus(
             level=DiagnosticStatus.WARN if bad or self.counts["timeouts"] else DiagnosticStatus.OK,
             name="hopper/plant", hardware_id="simulation",
             message=f"t = {self.sim.t:.3f} s, {bad} commands rejected",
-            values=[KeyValue(key=k, value=str(v)) for k, v in self.counts.items()]
-            + [KeyValue(key="sim_time", value=f"{self.sim.t:.6f}"),
-               KeyValue(key="wall_time", value=f"{time.monotonic():.6f}")]
-            + self.latency_stats())
+            values=[KeyValue(key=k, value=v) for k, v in values.items()])
         self.pub_diag.publish(DiagnosticArray(header=rc.header(self.sim.t), status=[status]))
-
-
-    def latency_stats(self) -> list[KeyValue]:
-        """Sample -> command latency over the run (wall clock, measured here)."""
-        if not self.latency:
-            return []
-        lat = sorted(self.latency)
-        late = sum(1 for v in lat if v > self.dt)
-        return [KeyValue(key="latency_p50_ms", value=f"{lat[len(lat) // 2] * 1e3:.3f}"),
-                KeyValue(key="latency_p99_ms", value=f"{lat[int(len(lat) * 0.99)] * 1e3:.3f}"),
-                KeyValue(key="commands_later_than_period", value=str(late)),
-                KeyValue(key="commands_answered", value=str(len(lat)))]
 
 
 def main(args: list[str] | None = None) -> None:

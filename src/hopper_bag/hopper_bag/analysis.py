@@ -155,7 +155,8 @@ def analyse(bag: str | Path, out: str | Path) -> dict:
     if len(hops) < 2:
         raise AnalysisError(f"{bag}: fewer than two complete hops in the sensor stream")
     _write_csv(out / "hops.csv", hops)
-    result = {"hops": hops, "truth_hops": None, "comparison": _compare(hops, run.summaries)}
+    result = {"hops": hops, "truth_hops": None, "comparison": _compare(hops, run.summaries),
+              "l0": run.params.l0}
     if run.truth is not None:
         tr = run.truth
         # truth samples carry the same stamps as the sensors: power from the recorded torque

@@ -87,7 +87,7 @@ def _analyze(args: argparse.Namespace) -> int:
         print(f"hopper analyze: error: {exc}", file=sys.stderr)
         return 2
     hops = res["hops"]
-    l0 = 0.595
+    l0 = res["l0"]
     print(f"{'hop':>4} {'t_td':>7} {'v_td':>7} {'v_lo':>6} {'stance':>7} {'flight':>7} "
           f"{'apex-l0':>8} {'E':>7} {'P_mean':>7} {'P_peak':>7} {'tau_pk':>6}")
     for h in hops:

@@ -83,7 +83,10 @@ def run(args: argparse.Namespace) -> int:
     procs: dict[str, subprocess.Popen] = {}
     rows: list = []
     failed = None
-    listener = _Listener(env, rows)  # listening before the graph starts: no hop is missed
+    from hopper_sim.params import params_from_yaml
+
+    l0 = params_from_yaml(cfg, "plant").l0  # the configured robot's leg length
+    listener = _Listener(env, rows, l0)  # listening before the graph starts: no hop is missed
     record = Path(args.record).resolve() if args.record else None
     if record is not None and record.exists():
         print(f"hopper run: error: --record {record} exists; give a new directory",
@@ -105,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     for name, code in codes.items():
         if code not in (0, -signal.SIGINT) and failed is None:
             failed = name
-    _report(rows)
+    _report(rows, l0)
     if failed:
         tail = (logdir / f"{failed}.log").read_text(errors="replace").strip().splitlines()[-8:]
         print(f"hopper run: node '{failed}' failed (exit {codes.get(failed)}); last lines:\n  "
@@ -117,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
 class _Listener:
     """The launcher's own node: per-hop lines from /hopper/hop_summary, progress from /clock."""
 
-    def __init__(self, env: dict[str, str], rows: list) -> None:
+    def __init__(self, env: dict[str, str], rows: list, l0: float) -> None:
         os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"],
                           ROS_AUTOMATIC_DISCOVERY_RANGE=env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
         import rclpy
@@ -130,6 +133,7 @@ class _Listener:
         self.node = rclpy.create_node("hopper_run")
         self.now = 0.0
         self.rows = rows
+        self.l0 = l0
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.node.create_subscription(HopSummary, "/hopper/hop_summary", self.on_hop, qos)
@@ -137,7 +141,7 @@ class _Listener:
 
     def on_hop(self, m) -> None:  # noqa: ANN001
         self.rows.append(m)
-        print(f"hop {m.hop:3d}  apex {m.apex_height - 0.595:+.4f} m above l0  stance "
+        print(f"hop {m.hop:3d}  apex {m.apex_height - self.l0:+.4f} m above l0  stance "
               f"{m.stance_duration:.3f} s  energy {m.motor_energy:6.2f} J  "
               f"mean power {m.mean_stance_power:5.1f} W", flush=True)
 
@@ -189,14 +193,14 @@ def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int]:
     return codes
 
 
-def _report(rows: list) -> None:
+def _report(rows: list, l0: float) -> None:
     if not rows:
         print("hopper run: no hop completed")
         return
     last = rows[-5:]
     n = len(last)
     print(f"\nsummary: {len(rows)} hops; over the last {n}: apex "
-          f"{sum(r.apex_height for r in last) / n - 0.595:.4f} m above l0, stance "
+          f"{sum(r.apex_height for r in last) / n - l0:.4f} m above l0, stance "
           f"{sum(r.stance_duration for r in last) / n:.3f} s, energy added per hop "
           f"{sum(r.motor_energy for r in last) / n:.2f} J, mean stance power "
           f"{sum(r.mean_stance_power for r in last) / n:.1f} W")

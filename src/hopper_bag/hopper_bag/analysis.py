@@ -231,32 +231,26 @@ def _figures(run: Run, phase, zdot, power, hops, out: Path) -> list[str]:  # noq
     grav = np.array([model.gravitational_energy(s, f, prm) for s, f in zip(x, ph)])
     spring = np.array([model.spring_energy(s, f, prm) for s, f in zip(x, ph)])
     grav0 = grav - prm.m_bnt * prm.g * prm.l0
-    fig, ax = plt.subplots(figsize=(9, 4))
-    shade(ax)
-    ax.plot(t, kin, lw=0.8, label="kinetic")
-    ax.plot(t, grav0, lw=0.8, label="gravitational (from z = l0)")
-    ax.plot(t, spring, lw=0.8, label="spring")
-    ax.plot(t, kin + grav0 + spring, lw=1.2, color="k", label="total")
-    ax.set_xlabel("time [s]"), ax.set_ylabel("energy [J]")
-    ax.set_title("Energy and its parts, from the measured state (after Figs. 6-7)")
-    ax.legend(loc="upper right", fontsize=8)
-    save(fig, "energy.png")
+    def series(name, title, ylabel, curves):  # noqa: ANN001, ANN202
+        """A time plot with stance shaded; curves are (values, label or None, style kwargs)."""
+        fig, ax = plt.subplots(figsize=(9, 4))
+        shade(ax)
+        for values, label, style in curves:
+            ax.plot(t, values, label=label, **{"lw": 0.8, **style})
+        ax.set_xlabel("time [s]"), ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        if any(label for _, label, _ in curves):
+            ax.legend(loc="upper right", fontsize=8)
+        save(fig, name)
 
-    fig, ax = plt.subplots(figsize=(9, 4))
-    shade(ax)
-    ax.plot(t, run.tau_cmd, lw=0.8, label="commanded")
-    ax.plot(t, run.tau, lw=0.8, ls="--", label="applied (after eq. 3)")
-    ax.set_xlabel("time [s]"), ax.set_ylabel("motor torque [Nm]")
-    ax.set_title("Commanded and applied torque (after Fig. 8)")
-    ax.legend(loc="upper right", fontsize=8)
-    save(fig, "torque.png")
-
-    fig, ax = plt.subplots(figsize=(9, 4))
-    shade(ax)
-    ax.plot(t, power, lw=0.8)
-    ax.set_xlabel("time [s]"), ax.set_ylabel("motor power tau x omega [W]")
-    ax.set_title("Motor power (after Fig. 9)")
-    save(fig, "power.png")
+    series("energy.png", "Energy and its parts, from the measured state (after Figs. 6-7)",
+           "energy [J]", [(kin, "kinetic", {}), (grav0, "gravitational (from z = l0)", {}),
+                          (spring, "spring", {}),
+                          (kin + grav0 + spring, "total", {"lw": 1.2, "color": "k"})])
+    series("torque.png", "Commanded and applied torque (after Fig. 8)", "motor torque [Nm]",
+           [(run.tau_cmd, "commanded", {}), (run.tau, "applied (after eq. 3)", {"ls": "--"})])
+    series("power.png", "Motor power (after Fig. 9)", "motor power tau x omega [W]",
+           [(power, None, {})])
 
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.bar([h.hop for h in hops], [h.motor_energy for h in hops])
@@ -264,12 +258,8 @@ def _figures(run: Run, phase, zdot, power, hops, out: Path) -> list[str]:  # noq
     ax.set_title("Energy added by the motor during each stance (after Fig. 10)")
     save(fig, "energy_per_stance.png")
 
-    fig, ax = plt.subplots(figsize=(9, 4))
-    shade(ax)
-    ax.plot(t, spring, lw=0.8)
-    ax.set_xlabel("time [s]"), ax.set_ylabel("spring energy [J]")
-    ax.set_title("Elastic energy in the leg spring (after Fig. 11)")
-    save(fig, "elastic_energy.png")
+    series("elastic_energy.png", "Elastic energy in the leg spring (after Fig. 11)",
+           "spring energy [J]", [(spring, None, {})])
 
     fig, ax = plt.subplots(figsize=(7, 5))
     w = np.linspace(-1.2 * prm.omega_hat, 1.2 * prm.omega_hat, 200)

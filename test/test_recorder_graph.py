@@ -74,10 +74,13 @@ def test_recorded_bag_reads_back_with_rosbags_complete(recorded_bag):
         assert len(stamps) > 3500
         assert all(b - a == 1_000_000 for a, b in zip(stamps, stamps[1:]))
     # the other 1 kHz streams are complete too: one message per sample, same counts
-    # one message per sample on every 1 kHz stream of the plant (it stops between samples)
+    # one message per sample on every 1 kHz stream of the plant. The plant's very last sample
+    # may miss the bag on one of its topics: the plant is stopped first, and a reliable writer
+    # that is destroyed while the busy recorder has not yet acknowledged drops what it holds
+    # (seen once in about ten runs). Everything before it is exact: see the contiguity above.
     n_s = counts["/hopper/sensors"]
     for topic in ("/hopper/sim/truth", "/joint_states", "/clock"):
-        assert counts[topic] == n_s, (topic, counts[topic], n_s)
+        assert abs(counts[topic] - n_s) <= 1, (topic, counts[topic], n_s)
     # the estimator answers every sample but perhaps the one in flight when the graph stopped
     assert counts["/hopper/sensors"] - 1 <= counts["/hopper/state"] <= counts["/hopper/sensors"]
     assert counts["/hopper/torque_command"] >= counts["/hopper/state"] - 5

@@ -148,9 +148,9 @@ def test_the_swap_hops_like_the_simulator(tmp_path):
     params = tmp_path / "swap.yaml"
     params.write_text(yaml.safe_dump(cfg))
     for attempt in range(2):
-        # known, not understood: in 3 of 6 fresh-clone runs of session 4 the device watchdog
-        # expired 3-5 s after arming and disarmed the driver (README, "Not there yet"); one
-        # retry, and the failure message shows the first run
+        # one retry (the failure message shows the first run): a host that starves the driver
+        # for 50 ms times its write out and it goes safe, as on a real leg (README, "Not there
+        # yet"; the emulator-stall cause of session 4's disarms is fixed)
         (tmp_path / f"try{attempt}").mkdir()
         emu, link = _emulator(tmp_path / f"try{attempt}")
         try:

@@ -25,6 +25,34 @@ from hopper_hw.device import Device, DeviceConfig
 STALL = 0.01  # s: a gap between two turns of the serving loop longer than this is a stall
 
 
+class DeviceClock:
+    """The device's wall time [s since start], with the emulator's own stalls excused.
+
+    A device's MCU never stalls, but this process can: the host may not run it for a while,
+    and catching the physics up takes time. Every reading of the clock that comes more than
+    ``STALL`` after the previous one hands the gap to :meth:`Device.excuse`, so that requests
+    that waited in the pty are not late for the watchdog. Reading it between every two request
+    lines matters: a stall in the middle of a batch of lines is a stall too (the driver's next
+    ``c 0`` was waiting behind it). ``resume()`` takes a gap that the device is meant to live
+    through (``--latency``) without excusing it."""
+
+    def __init__(self, device: Device, clock=time.monotonic) -> None:  # noqa: ANN001
+        self.device, self._clock = device, clock
+        self.start = clock()
+        self.last = 0.0
+
+    def now(self) -> float:
+        t = self._clock() - self.start
+        if t - self.last > STALL:
+            self.device.excuse(t - self.last)
+        self.last = t
+        return t
+
+    def resume(self) -> float:
+        self.last = self._clock() - self.start
+        return self.last
+
+
 class Pty:
     """A pseudo-terminal pair in raw mode: the device holds the master end."""
 
@@ -87,8 +115,8 @@ def serve(args: argparse.Namespace) -> int:
                                                                  DeviceConfig.drop_height))
     else:
         params, drop = HopperParams(), DeviceConfig.drop_height
-    start = time.monotonic()
     device = Device(params, DeviceConfig(drop_height=drop), t0=0.0)
+    clock = DeviceClock(device)
     rng = random.Random(args.seed)
     link = Path(args.link) if args.link else None
     pty: Pty | None = Pty(link)
@@ -98,10 +126,9 @@ def serve(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.append(1))
     buf = b""
     unplugged_at = None
-    last_loop = time.monotonic() - start
     try:
         while not stop:
-            now = time.monotonic() - start
+            now = clock.now()
             if args.duration is not None and now > args.duration:
                 break
             if pty is not None and args.unplug_at is not None and unplugged_at is None \
@@ -111,7 +138,6 @@ def serve(args: argparse.Namespace) -> int:
                 print(f"unplugged at {now:.2f} s", flush=True)
             if pty is None:
                 device.advance(now)
-                last_loop = now
                 if args.replug_after is not None and unplugged_at is not None \
                         and now >= unplugged_at + args.replug_after:
                     pty = Pty(link)
@@ -119,14 +145,8 @@ def serve(args: argparse.Namespace) -> int:
                 time.sleep(0.0005)
                 continue
             ready, _, _ = select.select([pty.master], [], [], 0.0005)
-            now = time.monotonic() - start
-            if now - last_loop > STALL:
-                # this process was starved by the host: requests that waited in the pty are not
-                # late, so the watchdog does not count the stall (a device's MCU never stalls)
-                device.excuse(now - last_loop)
-            last_loop = now
             if not ready:
-                device.advance(now)
+                device.advance(clock.now())
                 continue
             try:
                 data = os.read(pty.master, 4096)
@@ -142,7 +162,7 @@ def serve(args: argparse.Namespace) -> int:
                 line, buf = buf[:cut], buf[cut + 1:]
                 if len(line) > 256:  # the firmware's line limit: overlong lines are dropped
                     continue
-                reply = device.handle_line(line, time.monotonic() - start)
+                reply = device.handle_line(line, clock.now())
                 if reply is None:
                     continue
                 if rng.random() < args.drop:
@@ -151,6 +171,7 @@ def serve(args: argparse.Namespace) -> int:
                     reply = corrupt_checksum(reply)
                 if args.latency > 0:
                     time.sleep(args.latency)
+                    clock.resume()  # the added latency is the link's, not excused
                 try:
                     os.write(pty.master, reply)
                 except OSError:

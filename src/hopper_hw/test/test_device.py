@@ -80,3 +80,56 @@ def test_torque_limit_property_caps_the_output():
     assert dev.torque_output() == 0.5
     assert ask(dev, "r axis0.motor.config.torque_lim", 0.0, False) == b"0.500000\r\n"
     assert ask(dev, "w axis0.current_state 8", 0.0, False) == b"not implemented\r\n"
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_a_stall_of_the_emulator_inside_a_batch_of_lines_is_not_blamed_on_the_driver():
+    """The emulator read ``f 0`` and ``f 1`` in one batch and the host did not run it for
+    124 ms between the two (seen under load, session 5): the driver's zero-torque feed was
+    waiting in the pty all that time, so the device's watchdog must not expire. A driver that
+    really stops feeding still trips it, through the same clock."""
+    from hopper_hw.emulator import DeviceClock
+
+    fake = FakeClock()
+    dev = armed_device()
+    clock = DeviceClock(dev, fake)
+    ask(dev, "c 0 0", clock.now())
+    for _ in range(50):  # the serving loop turns every 0.5 ms, the driver feeds every 1 ms
+        fake.t += 0.0005
+        dev.advance(clock.now())
+        if round((fake.t - 100.0) / 0.0005) % 2 == 0:
+            ask(dev, "c 0 0", clock.now())
+    ask(dev, "f 0", clock.now())
+    fake.t += 0.124  # the stall, between two lines of one batch
+    ask(dev, "f 1", clock.now())
+    ask(dev, "c 0 0", clock.now())  # the feed that was waiting behind it
+    assert ask(dev, "r axis0.current_state", clock.now(), False) == b"8\r\n"
+    assert dev.counts["watchdog_expired"] == 0
+    for _ in range(300):  # now the driver is gone: the loop keeps turning, nobody feeds
+        fake.t += 0.0005
+        dev.advance(clock.now())
+    assert ask(dev, "r axis0.current_state", clock.now(), False) == b"1\r\n"
+    assert int(ask(dev, "r axis0.error", clock.now(), False)) == \
+        oa.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
+
+
+def test_the_added_latency_is_not_excused():
+    """``--latency`` models the link: requests reach the device late, and its watchdog sees
+    them late (resume() takes the gap without excusing it)."""
+    from hopper_hw.emulator import DeviceClock
+
+    fake = FakeClock()
+    dev = armed_device()
+    clock = DeviceClock(dev, fake)
+    ask(dev, "c 0 0", clock.now())
+    fake.t += 0.15  # a reply waited 150 ms on the link
+    clock.resume()
+    dev.advance(clock.now())
+    assert dev.counts["watchdog_expired"] == 1

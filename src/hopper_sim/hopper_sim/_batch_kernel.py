@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from hopper_sim._kernel import _dhorner, _horner, _start_signs
+from hopper_sim._kernel import NEAR_T, NEAR_ZERO, _dhorner, _horner
 
 PARAM_NAMES = ("k", "c", "g", "s0", "l0", "m_bn", "m_bnt", "m_n", "alpha", "eta", "r",
                "tau_hat", "omega_hat", "F_z_stance", "F_z_flight", "F_a", "p_min")
@@ -59,16 +59,23 @@ MAX_MODES = 40        # distinct modes one run may use (there are 160)
 def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a @ b by loops: for these small products a BLAS call costs more than the
     arithmetic."""
+    out = np.empty((a.shape[0], b.shape[1]))
+    _mm_into(a, b, out)
+    return out
+
+
+@njit(cache=True, fastmath=FAST)
+def _mm_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """out = a @ b, in place (out must not overlap a or b)."""
     n, k = a.shape
     m = b.shape[1]
-    out = np.zeros((n, m))
+    out[:] = 0.0
     for i in range(n):
         for l in range(k):
             ail = a[i, l]
             if ail != 0.0:
                 for j in range(m):
                     out[i, j] += ail * b[l, j]
-    return out
 
 
 @njit(cache=True, fastmath=FAST)
@@ -299,17 +306,24 @@ def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,  #
     GAP = np.empty((N_STEPS * n, NY))
     prev = np.eye(NY)
     power = phi.copy()
+    nxt = np.empty((NY, NY))  # buffers reused over the 48 steps: no allocation per step
+    prev_t = np.empty((NY, NY))
+    tmp = np.empty((NY, NY))
+    term2 = np.empty((NY, NY))
     for kk in range(N_STEPS):
         PP[idx, kk] = power
-        GP[kk * n:(kk + 1) * n] = _mm(Gn, power)
-        GAP[kk * n:(kk + 1) * n] = _mm(GA, power)
-        term2 = _mm(_mm(prev.T.copy(), W0), prev)
+        _mm_into(Gn, power, GP[kk * n:(kk + 1) * n])
+        _mm_into(GA, power, GAP[kk * n:(kk + 1) * n])
+        prev_t[:] = prev.T
+        _mm_into(prev_t, W0, tmp)
+        _mm_into(tmp, prev, term2)
         if kk == 0:
             CC_[idx, kk] = term2
         else:
             CC_[idx, kk] = CC_[idx, kk - 1] + term2
-        prev = power
-        power = _mm(phi, power)
+        prev[:] = power
+        _mm_into(phi, power, nxt)
+        power, nxt = nxt, power
     A_[idx] = A
     G_[idx] = G
     NG[idx] = n
@@ -349,6 +363,15 @@ def _dot6(a: np.ndarray, y: np.ndarray) -> float:
 
 
 @njit(cache=True)
+def _rowdot(M: np.ndarray, m: int, i: int, y: np.ndarray) -> float:
+    """M[m, i] . y, summed in _mv's order (no view, no allocation)."""
+    acc = 0.0
+    for j in range(NY):
+        acc += M[m, i, j] * y[j]
+    return acc
+
+
+@njit(cache=True)
 def _applied(pv: np.ndarray, phase: int, y: np.ndarray) -> int:
     """Bit mask of the pieces (law, hi_flat, hi_slope, lo_flat, lo_slope) giving the applied
     torque at y (hybrid.HybridSimulator._applied_piece)."""
@@ -379,25 +402,27 @@ def _bits(mask: int) -> int:
 
 
 @njit(cache=True)
-def _consistent(st, prm: np.ndarray, pv: np.ndarray, m: int, y: np.ndarray,  # noqa: ANN001
-                fz_mag: float, fp_mag: float) -> bool:
-    A_, HZ, HP, KEY = st[1], st[6], st[7], st[12]
+def _consistent(A_: np.ndarray, HZ: np.ndarray, HP: np.ndarray, KEY: np.ndarray,
+                prm: np.ndarray, pv: np.ndarray, m: int, y: np.ndarray, fz_mag: float,
+                fp_mag: float) -> bool:
     phase, cz, cp, piece = KEY[m, 0], KEY[m, 1], KEY[m, 2], KEY[m, 3]
-    ydot = _mv(A_[m], y, NY)
+    ydot = np.empty(NY)
+    for i in range(NY):
+        ydot[i] = _rowdot(A_, m, i, y)
     tol = 1e-9
     if cz == LOCK:
-        if np.dot(HZ[m], y) < -tol:
+        if _dot6(HZ[m], y) < -tol:
             return False
     elif cz == STUCK:
-        if abs(np.dot(HZ[m], y)) > fz_mag + tol:
+        if abs(_dot6(HZ[m], y)) > fz_mag + tol:
             return False
     elif fz_mag > 0 and abs(y[ZD]) <= 1e-12 and ydot[ZD] * cz <= 0:
         return False
     if cp == STOP:
-        if np.dot(HP[m], y) > tol:
+        if _dot6(HP[m], y) > tol:
             return False
     elif cp == STUCK:
-        if abs(np.dot(HP[m], y)) > fp_mag + tol:
+        if abs(_dot6(HP[m], y)) > fp_mag + tol:
             return False
     elif abs(y[PD]) <= 1e-12 and (fp_mag > 0 or abs(y[P] - prm[PMIN]) <= 1e-12):
         if ydot[PD] * cp <= 0:
@@ -411,6 +436,7 @@ def _consistent(st, prm: np.ndarray, pv: np.ndarray, m: int, y: np.ndarray,  # n
 def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,  # noqa: ANN001
             y: np.ndarray, h: float) -> int:
     """hybrid.HybridSimulator._select_mode: the mode consistent at y (ties looked ahead)."""
+    slot, A_, HZ, HP, KEY = st[0], st[1], st[6], st[7], st[12]
     fz_mag, fp_mag = _friction(prm, phase)
     z, zd, p, pd = y[0], y[1], y[2], y[3]
     vtol = 1e-12
@@ -454,14 +480,17 @@ def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,  #
             for pc in range(5):
                 if not (pieces >> pc) & 1:
                     continue
-                m = _mode(st, prm, law, phase, cz_opts[a], cp_opts[b], pc, h)
+                key = ((phase * 4 + _cz_index(cz_opts[a])) * 4 + _cp_index(cp_opts[b])) * 5 + pc
+                m = slot[key]  # built already: no call that passes the whole store
+                if m < 0:
+                    m = _mode(st, prm, law, phase, cz_opts[a], cp_opts[b], pc, h)
                 if m < 0:
                     return m
                 if ncz == 1 and ncp == 1 and npieces == 1:
                     return m
                 if first == -3:
                     first = m
-                if _consistent(st, prm, pv, m, y, fz_mag, fp_mag):
+                if _consistent(A_, HZ, HP, KEY, prm, pv, m, y, fz_mag, fp_mag):
                     return m
     return first
 
@@ -477,11 +506,10 @@ def _record(ev: np.ndarray, n: int, t: float, kind: int, y: np.ndarray, work: fl
 
 
 @njit(cache=True)
-def _handle(st, prm: np.ndarray, m: int, hits: np.ndarray, y: np.ndarray,  # noqa: ANN001
-            phase: int, t: float, ev: np.ndarray, n_ev: int, work: float
-            ) -> tuple[int, int, int]:
+def _handle(NG: np.ndarray, KIND: np.ndarray, KEY: np.ndarray, prm: np.ndarray, m: int,
+            hits: np.ndarray, y: np.ndarray, phase: int, t: float, ev: np.ndarray, n_ev: int,
+            work: float) -> tuple[int, int, int]:
     """hybrid.HybridSimulator._handle: reset maps at an event; returns (phase, n_ev, hops+)."""
-    NG, KIND, KEY = st[3], st[4], st[12]
     ng = NG[m]
     has = np.zeros(9, np.bool_)
     for i in range(ng):
@@ -622,6 +650,26 @@ def _quad(y: np.ndarray, Q: np.ndarray) -> float:
 
 
 @njit(cache=True, fastmath=FAST)
+def _guard_series(GS: np.ndarray, y: np.ndarray, order: int, n_g: int, cT: np.ndarray,
+                  s0: np.ndarray) -> None:
+    """Into cT[i, k] the k-th Taylor coefficient of guard i from y (GS @ y, one row per guard
+    so a guard's polynomial is contiguous), and into s0 _kernel._start_signs of them."""
+    for kk in range(order):
+        for i in range(n_g):
+            acc = 0.0
+            for j in range(NY):
+                acc += GS[kk * n_g + i, j] * y[j]
+            cT[i, kk] = acc
+    for i in range(n_g):
+        g0 = cT[i, 0]
+        d0 = cT[i, 1] if order > 1 else 0.0
+        s0[i] = np.sign(g0)
+        if abs(g0) <= NEAR_ZERO + NEAR_T * abs(d0):
+            c2 = 2.0 * cT[i, 2] if order > 2 else 0.0
+            s0[i] = np.sign(d0) if abs(d0) > 1e-12 else np.sign(c2)
+
+
+@njit(cache=True, fastmath=FAST)
 def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
              GP: np.ndarray, GAP: np.ndarray, C: np.ndarray, S: np.ndarray, GS: np.ndarray,
              tau: np.ndarray, r: float):  # noqa: ANN201
@@ -636,16 +684,20 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
     t = t0
     work = 0.0
     hits = np.zeros(n_g, dtype=np.bool_)
+    cT = np.empty((n_g, order))  # buffers filled in place: no allocation per grid jump
+    s0 = np.empty(n_g)
+    dprev = np.empty(n_g)
+    roots = np.empty(n_g)
     while True:
         remaining = t_end - t
         if remaining <= 1e-15:
             return False, t_end, y, work, hits
         m = min(int(remaining / h * (1.0 + 1e-12)), n_steps)
-        coef = _mv(GS, y, order * n_g).reshape(order, n_g)
-        s0 = _start_signs(coef[0], coef[1], 2.0 * coef[2] if order > 2 else coef[1] * 0.0)
+        _guard_series(GS, y, order, n_g, cT, s0)
         if m > 0:
             k = m
-            dprev = coef[1].copy()  # guard rates at the previous grid point
+            for i in range(n_g):  # guard rates at the previous grid point
+                dprev[i] = cT[i, 1] if order > 1 else 0.0
             for j in range(m):
                 bad = False
                 for i in range(n_g):
@@ -668,19 +720,17 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
                 t += k * h
                 if k == m:
                     continue
-                coef = _mv(GS, y, order * n_g).reshape(order, n_g)
-                s0 = _start_signs(coef[0], coef[1], 2.0 * coef[2] if order > 2 else
-                                  coef[1] * 0.0)
+                _guard_series(GS, y, order, n_g, cT, s0)
             step = h
         else:
             step = remaining
         t_first = np.inf
-        roots = np.full(n_g, np.inf)
         for i in range(n_g):
+            roots[i] = np.inf
             s = s0[i]
             if s == 0.0:
                 continue
-            c = coef[:, i].copy()
+            c = cT[i]
             g_end = _horner(c, step)
             if s * g_end <= 0.0:
                 roots[i] = _root(c, False, s, step)
@@ -714,7 +764,22 @@ def run_one(prm: np.ndarray, law: np.ndarray, y0: np.ndarray, phase0: int, t_end
             h: float, ev: np.ndarray) -> tuple[int, int, np.ndarray, int, float, int]:
     """One run from y0 (augmented, 6) in phase0 to t_end; events into ``ev``.
 
-    Returns (status, n_events, y_end, phase_end, stance_motor_work, hops)."""
+    Returns (status, n_events, y_end, phase_end, stance_motor_work, hops).
+
+    The run works on copies of its parameter rows and its own event buffer: in a batch those
+    are views of arrays all threads share, and every call that passes a view counts a reference
+    on the shared array with an atomic operation, which two cores then fight over (perf, session
+    5: reference counting was about 40 % of the kernel's time)."""
+    local = np.empty_like(ev)
+    out = _run(prm.copy(), law.copy(), y0, phase0, t_end, h, local)
+    n = out[1]
+    ev[:n] = local[:n]
+    return out
+
+
+@njit(cache=True)
+def _run(prm: np.ndarray, law: np.ndarray, y0: np.ndarray, phase0: int, t_end: float,
+         h: float, ev: np.ndarray) -> tuple[int, int, np.ndarray, int, float, int]:
     st = _new_store()
     pv = _pieces(prm, law)
     y = y0.copy()
@@ -742,7 +807,8 @@ def run_one(prm: np.ndarray, law: np.ndarray, y0: np.ndarray, phase0: int, t_end
         same_instant = same_instant + 1 if dt <= 1e-12 else 0
         if same_instant > ZENO_LIMIT:
             return 1, min(n_ev, ev.shape[0]), y, phase, stance_work, hops
-        phase, n_ev, hop = _handle(st, prm, m, hits, y, phase, t, ev, n_ev, stance_work)
+        phase, n_ev, hop = _handle(st[3], st[4], st[12], prm, m, hits, y, phase, t, ev, n_ev,
+                                   stance_work)
         hops += hop
         m = _select(st, prm, law, pv, phase, y, h)
 

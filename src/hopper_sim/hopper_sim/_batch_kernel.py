@@ -767,9 +767,10 @@ def run_one(prm: np.ndarray, law: np.ndarray, y0: np.ndarray, phase0: int, t_end
     Returns (status, n_events, y_end, phase_end, stance_motor_work, hops).
 
     The run works on copies of its parameter rows and its own event buffer: in a batch those
-    are views of arrays all threads share, and every call that passes a view counts a reference
-    on the shared array with an atomic operation, which two cores then fight over (perf, session
-    5: reference counting was about 40 % of the kernel's time)."""
+    are views of arrays all threads share, and every call that passes a view counts a
+    reference (an atomic operation) on the shared array. (perf, session 5: reference counting
+    was about 40 % of the kernel's time; these copies alone did not change the speed measurably,
+    fewer calls that pass arrays did.)"""
     local = np.empty_like(ev)
     out = _run(prm.copy(), law.copy(), y0, phase0, t_end, h, local)
     n = out[1]

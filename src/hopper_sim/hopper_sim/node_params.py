@@ -70,18 +70,22 @@ def spin(factory, args: list[str] | None = None) -> None:  # noqa: ANN001
         rclpy.try_shutdown()
 
 
+SERVICE_PERIOD = 0.5  # s: waitables (QoS events) are served at least this often
+
+
 def _spin_hot(node, executor, stop: list) -> None:  # noqa: ANN001
     """Serve the hot path without the executor's per-call cost.
 
     rclpy's ``SingleThreadedExecutor.spin_once`` rebuilds its wait set and runs a generator and a
     task for every message (measured here: a three-process ring at 600-700 laps/s through it,
     1,300-3,300 laps/s with one reused wait set). This loop keeps one wait set holding the
-    node's subscriptions and timers (each entity in it costs time in every wait); messages of the
-    hot subscriptions are taken and handed to their callbacks directly, in arrival order, and so
-    are due timers (plain functions here). Other topics that are ready, and every 20 ms the
-    services (parameter requests, reset, pause), clients and waitables, go to
-    ``executor.spin_once(0)``. Entities are taken as they are after
-    ``factory()``: a node using this creates none later."""
+    node's subscriptions, timers, services and clients; messages of the hot subscriptions are
+    taken and handed to their callbacks directly, in arrival order, and so are due timers
+    (plain functions here). A ready service (parameter requests, reset, pause), client or other
+    topic goes to ``executor.spin_once(0)``, and so, every ``SERVICE_PERIOD``, do the waitables
+    (QoS events). ``spin_once`` costs about 0.4 ms here; called every 20 ms, as it was before
+    session 5, it stalled each node's hot path 50 times a second. Entities are taken as they
+    are after ``factory()``: a node using this creates none later."""
     import time
     from contextlib import ExitStack
 
@@ -92,15 +96,18 @@ def _spin_hot(node, executor, stop: list) -> None:  # noqa: ANN001
     hot_ptr = {}
     subs = list(node.subscriptions)
     timers = list(node.timers)
+    services = list(node.services)
+    clients = list(node.clients)
     ctx = node.context
     with ExitStack() as stack:
-        for ent in [*subs, *timers]:
+        for ent in [*subs, *timers, *services, *clients]:
             stack.enter_context(ent.handle)
         stack.enter_context(ctx.handle)
         for s in hot:
             hot_ptr[s.handle.pointer] = s
         timer_ptr = {t.handle.pointer: t for t in timers}
-        ws = _rclpy.WaitSet(len(subs), 0, len(timers), 0, 0, 0, ctx.handle)
+        ws = _rclpy.WaitSet(len(subs), 0, len(timers), len(clients), len(services), 0,
+                            ctx.handle)
         last_service = time.monotonic()
         while not stop and rclpy.ok():
             ws.clear_entities()
@@ -108,6 +115,10 @@ def _spin_hot(node, executor, stop: list) -> None:  # noqa: ANN001
                 ws.add_subscription(s.handle)
             for t in timers:
                 ws.add_timer(t.handle)
+            for c in clients:
+                ws.add_client(c.handle)
+            for v in services:
+                ws.add_service(v.handle)
             ws.wait(20_000_000)  # ns
             ready = ws.get_ready_entities("subscription")
             other = len(ready) > 0 and any(p not in hot_ptr for p in ready)
@@ -122,8 +133,10 @@ def _spin_hot(node, executor, stop: list) -> None:  # noqa: ANN001
                 tmr = timer_ptr[ptr]
                 tmr.handle.call_timer()
                 tmr.callback()
+            other = (other or len(ws.get_ready_entities("service")) > 0
+                     or len(ws.get_ready_entities("client")) > 0)
             now = time.monotonic()
-            if other or now - last_service > 0.02:
+            if other or now - last_service > SERVICE_PERIOD:
                 executor.spin_once(timeout_sec=0.0)
                 last_service = now
 

@@ -121,9 +121,14 @@ class Plant(Node):
         self.pub_sensors.publish(rc.sensors_msg(hdr, values, applied, float(self.sim.y[5])))
         self.waiting_since = time.monotonic()
         self.gate.sample_sent(int(round(t * 1e9)), self.waiting_since)
-        self.pub_truth.publish(rc.state_msg(hdr, x, self.sim.phase, self.sim.hops))
-        self.pub_joints.publish(rc.joint_state_msg(hdr, x, applied))
-        self.pub_clock.publish(Clock(clock=hdr.stamp))
+        # the rest only to those who listen (a late subscriber is matched, then served): with
+        # nobody on them they cost the plant about 30 us a step of building and publishing
+        if self.pub_truth.get_subscription_count():
+            self.pub_truth.publish(rc.state_msg(hdr, x, self.sim.phase, self.sim.hops))
+        if self.pub_joints.get_subscription_count():
+            self.pub_joints.publish(rc.joint_state_msg(hdr, x, applied))
+        if self.pub_clock.get_subscription_count():
+            self.pub_clock.publish(Clock(clock=hdr.stamp))
 
     def step(self, torque: float) -> None:
         try:

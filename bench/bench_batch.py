@@ -32,7 +32,10 @@ def main() -> None:
     n = len(laws)
     t0 = time.perf_counter()
     simulate_batch([prm], laws[:1], [x0], 0.1)  # compile, or load the compiled kernel
-    print(f"kernel ready in {time.perf_counter() - t0:.1f} s (compiled once, then cached)")
+    warm = HybridSimulator(prm, laws[0])  # and the single run's: neither timing includes it
+    warm.reset(x0)
+    warm.advance(0.5)
+    print(f"kernels ready in {time.perf_counter() - t0:.1f} s (compiled once, then cached)")
     best_batch = float("inf")
     for _ in range(3):
         t0 = time.perf_counter()

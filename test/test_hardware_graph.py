@@ -160,8 +160,17 @@ def test_the_swap_hops_like_the_simulator(tmp_path):
             _stop(emu)
         if attempt == 0:
             first = hw.stdout
-        if "driver disarmed" not in hw.stdout:
+        # the launcher prints the driver's state every 2 s: disarmed *after* armed is the case
+        # (a first "disarmed" only means the arming came after the first print)
+        states = [ln.rsplit("driver ", 1)[1] for ln in hw.stdout.splitlines()
+                  if ", driver " in ln]
+        if "armed" not in states or "disarmed" not in states[states.index("armed"):]:
             break
+        if attempt == 0:  # said in the run's summary, so that a retry is never silent
+            import warnings
+
+            warnings.warn("swap run: the driver was disarmed after arming; retrying once",
+                          stacklevel=1)
     sim = _run(["--params", str(params)], 20)
     a_hw, a_sim = _steady_apex(hw), _steady_apex(sim)
     hops = [ln for ln in hw.stdout.splitlines() if ln.startswith("hop ")]

@@ -102,6 +102,8 @@ class Event(NamedTuple):
     kind: str        # touchdown, liftoff, apex, bottom, stick_z, slip_z, stick_p, slip_p, stop, ...
     before: State
     after: State
+    stance_work: float = math.nan  # J, stance motor work up to this instant (the ledger's
+    # total after an ``advance`` also holds what came after the event in the same call)
 
 
 @dataclass
@@ -558,4 +560,4 @@ class HybridSimulator:
             out.append(Event(self.t, "pdot_zero", before, self.state))
         for kind in kinds - {"contact", "stop", "vel_z", "vel_p"}:
             out.append(Event(self.t, kind, before, self.state))
-        return out
+        return [e._replace(stance_work=self.stance_motor_work) for e in out]

@@ -81,13 +81,13 @@ class HopTracker:
                         touchdown_loss=o["td_loss"], liftoff_loss=o["lo_loss"]))
                 self._open = {"hop": sim.hops, "t_td": ev.t, "v_td": ev.before.zdot,
                               "td_loss": 0.5 * sim.params.m_t * ev.before.zdot ** 2,
-                              "w0": sim.stance_motor_work, "lo0": sim.ledger.liftoff_loss}
+                              "w0": ev.stance_work, "lo0": sim.ledger.liftoff_loss}
                 self._peak_power = 0.0
                 tau0 = abs(sim.law.vector(Phase.STANCE) @ sim.y)
                 self._peak_torque = min(tau0, sim.params.tau_hat)
             elif ev.kind == "liftoff" and self._open is not None:
                 self._open.update(t_lo=ev.t, v_lo=ev.after.zdot,
-                                  work=sim.stance_motor_work - self._open["w0"],
+                                  work=ev.stance_work - self._open["w0"],
                                   lo_loss=sim.ledger.liftoff_loss - self._open["lo0"],
                                   peak_power=self._peak_power, peak_torque=self._peak_torque)
             elif ev.kind == "apex" and self._open is not None and "t_lo" in self._open:

@@ -81,3 +81,25 @@ def test_bad_sets_are_refused_with_their_index():
         simulate_batch([p, p], [law], [good], 1.0)
     res = simulate_batch([p], [law], [good], 0.0)
     assert res.final_phase[0] == Phase.FLIGHT and len(res.events[0]) == 0
+
+
+def test_per_hop_motor_energy_is_the_work_between_touchdown_and_liftoff():
+    """simulate_paper's per-hop energy is the stance work between the touchdown and liftoff
+    instants, as the batch kernel (an independent implementation) records it at each event.
+    It used to read the ledger at the end of the advance call that held the touchdown, up to
+    10 ms into the stance, and was off by up to 0.08 J (0.7 %) a hop."""
+    from hopper_sim.simulate import PaperGains, simulate_paper
+
+    prm = HopperParams()
+    for taubar in (0.9, 1.2, 1.5):
+        g = PaperGains(taubar=taubar)
+        rows, _ = simulate_paper(prm, g, 0.7, 6.0)
+        law = TorqueLaw.paper(prm, g.taubar, g.kp, g.kd, p_ref=prm.p_min)
+        ev = simulate_batch([prm], [law], [State(0.7, 0.0, prm.p_min, 0.0)], 6.0).events[0]
+        td = ev[ev[:, 1] == EVENT_NAMES.index("touchdown")]
+        lo = ev[ev[:, 1] == EVENT_NAMES.index("liftoff")]
+        assert len(rows) >= 8
+        for i, r in enumerate(rows):
+            assert r.t_touchdown == pytest.approx(td[i, 0], abs=1e-9)
+            assert r.motor_energy == pytest.approx(lo[i, 6] - td[i, 6], rel=1e-9, abs=1e-9)
+            assert r.stance_duration == pytest.approx(lo[i, 0] - td[i, 0], abs=1e-9)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 from hopper_sim.hybrid import Event, HybridSimulator, TorqueLaw
 from hopper_sim.model import ModelError, Phase, State
 from hopper_sim.params import HopperParams
@@ -83,7 +85,9 @@ class HopTracker:
                               "td_loss": 0.5 * sim.params.m_t * ev.before.zdot ** 2,
                               "w0": ev.stance_work, "lo0": sim.ledger.liftoff_loss}
                 self._peak_power = 0.0
-                tau0 = abs(sim.law.vector(Phase.STANCE) @ sim.y)
+                # the torque at the touchdown instant (sim.y is already later in the stance)
+                y_td = np.array([*ev.after, 1.0, sim.y[5]])
+                tau0 = abs(sim.law.vector(Phase.STANCE) @ y_td)
                 self._peak_torque = min(tau0, sim.params.tau_hat)
             elif ev.kind == "liftoff" and self._open is not None:
                 self._open.update(t_lo=ev.t, v_lo=ev.after.zdot,

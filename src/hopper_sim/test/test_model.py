@@ -207,3 +207,28 @@ def test_steady_hopping_at_the_default_operating_point():
     assert 0.12 < r.stance_duration < 0.2  # paper: about 0.15 s
     assert 8.0 < r.motor_energy < 16.0  # paper: about 10-12 J
     assert abs(sim.ledger.balance(sim.energy())) < 1e-8
+
+
+def test_per_hop_peak_torque_includes_the_touchdown_instant():
+    """The stance torque peaks just after touchdown (the spring drives the nut back, omega < 0,
+    so the paper law gives more than taubar). simulate_paper's peak must agree with a run
+    sampled every 10 us; it used to start from the torque up to 10 ms into the stance and read
+    1.247 Nm for hop 2 where 1.305 Nm is right."""
+    prm, g = HopperParams(), PaperGains(taubar=1.2)
+    rows, _ = simulate_paper(prm, g, 0.7, 2.0)
+    sim = HybridSimulator(prm, TorqueLaw.paper(prm, g.taubar, g.kp, g.kd, p_ref=prm.p_min))
+    sim.reset(State(0.7, 0.0, prm.p_min, 0.0))
+    peaks, cur = [], None
+    while sim.t < 2.0:
+        for e in sim.advance(1e-5):
+            if e.kind == "touchdown":
+                cur = 0.0
+            elif e.kind == "liftoff" and cur is not None:
+                peaks.append(cur)
+                cur = None
+        if cur is not None and sim.phase == Phase.STANCE:
+            cur = max(cur, abs(sim.applied_torque()))
+    assert len(rows) >= 3
+    for r, ref in zip(rows[1:], peaks[1:]):  # hop 1 starts from rest: its peak is taubar
+        assert r.peak_torque == pytest.approx(ref, abs=2e-3)
+        assert r.peak_torque > g.taubar + 0.05

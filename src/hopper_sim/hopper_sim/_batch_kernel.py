@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from hopper_sim._kernel import NEAR_T, NEAR_ZERO, _dhorner, _horner
+from hopper_sim._kernel import _dhorner, _horner, _start_sign
 
 PARAM_NAMES = ("k", "c", "g", "s0", "l0", "m_bn", "m_bnt", "m_n", "alpha", "eta", "r",
                "tau_hat", "omega_hat", "F_z_stance", "F_z_flight", "F_a", "p_min")
@@ -129,6 +129,12 @@ def _cp_index(cp: int) -> int:
 
 
 @njit(cache=True)
+def _mode_key(phase: int, cz: int, cp: int, piece: int) -> int:
+    """The store's slot of a mode (phase, z friction, p friction or stop, torque piece)."""
+    return ((phase * 4 + _cz_index(cz)) * 4 + _cp_index(cp)) * 5 + piece
+
+
+@njit(cache=True)
 def _new_store():  # noqa: ANN202
     """The modes one run has built, by index: slot[mode key] -> index (-1: not built); A,
     guards, their number and kinds, applied torque row, holding-force rows and whether they
@@ -165,7 +171,7 @@ def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,  #
     store is full, -2 if its series does not converge on the grid step."""
     (slot, A_, G_, NG, KIND, TAU, HZ, HP, HAS, PP, CC_, ORD, KEY, COUNT, GPl, GAPl, SSl,
      GSl) = st
-    key = ((phase * 4 + _cz_index(cz)) * 4 + _cp_index(cp)) * 5 + piece
+    key = _mode_key(phase, cz, cp, piece)
     if slot[key] >= 0:
         return slot[key]
     if COUNT[0] >= MAX_MODES:
@@ -480,8 +486,8 @@ def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,  #
             for pc in range(5):
                 if not (pieces >> pc) & 1:
                     continue
-                key = ((phase * 4 + _cz_index(cz_opts[a])) * 4 + _cp_index(cp_opts[b])) * 5 + pc
-                m = slot[key]  # built already: no call that passes the whole store
+                # a built mode is looked up here: no call that passes the whole store
+                m = slot[_mode_key(phase, cz_opts[a], cp_opts[b], pc)]
                 if m < 0:
                     m = _mode(st, prm, law, phase, cz_opts[a], cp_opts[b], pc, h)
                 if m < 0:
@@ -661,12 +667,8 @@ def _guard_series(GS: np.ndarray, y: np.ndarray, order: int, n_g: int, cT: np.nd
                 acc += GS[kk * n_g + i, j] * y[j]
             cT[i, kk] = acc
     for i in range(n_g):
-        g0 = cT[i, 0]
-        d0 = cT[i, 1] if order > 1 else 0.0
-        s0[i] = np.sign(g0)
-        if abs(g0) <= NEAR_ZERO + NEAR_T * abs(d0):
-            c2 = 2.0 * cT[i, 2] if order > 2 else 0.0
-            s0[i] = np.sign(d0) if abs(d0) > 1e-12 else np.sign(c2)
+        s0[i] = _start_sign(cT[i, 0], cT[i, 1] if order > 1 else 0.0,
+                            2.0 * cT[i, 2] if order > 2 else 0.0)
 
 
 @njit(cache=True, fastmath=FAST)
@@ -766,21 +768,8 @@ def run_one(prm: np.ndarray, law: np.ndarray, y0: np.ndarray, phase0: int, t_end
 
     Returns (status, n_events, y_end, phase_end, stance_motor_work, hops).
 
-    The run works on copies of its parameter rows and its own event buffer: in a batch those
-    are views of arrays all threads share, and every call that passes a view counts a
-    reference (an atomic operation) on the shared array. (perf, session 5: reference counting
-    was about 40 % of the kernel's time; these copies alone did not change the speed measurably,
-    fewer calls that pass arrays did.)"""
-    local = np.empty_like(ev)
-    out = _run(prm.copy(), law.copy(), y0, phase0, t_end, h, local)
-    n = out[1]
-    ev[:n] = local[:n]
-    return out
-
-
-@njit(cache=True)
-def _run(prm: np.ndarray, law: np.ndarray, y0: np.ndarray, phase0: int, t_end: float,
-         h: float, ev: np.ndarray) -> tuple[int, int, np.ndarray, int, float, int]:
+    (perf, session 5: numba's reference counting was about 40 % of this kernel's time; fewer
+    calls that pass arrays made it faster, per-thread copies of the shared rows did not.)"""
     st = _new_store()
     pv = _pieces(prm, law)
     y = y0.copy()

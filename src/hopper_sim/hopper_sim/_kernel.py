@@ -51,11 +51,18 @@ def _bisect(c: np.ndarray, deriv: bool, s0: float, hi: float) -> float:
 
 
 @njit(cache=True)
+def _start_sign(g0: float, d0: float, c2: float) -> float:
+    """The side a guard starts on: its sign, or near zero that of its rate (or curvature)."""
+    if abs(g0) <= NEAR_ZERO + NEAR_T * abs(d0):
+        return np.sign(d0) if abs(d0) > 1e-12 else np.sign(c2)
+    return np.sign(g0)
+
+
+@njit(cache=True)
 def _start_signs(g0: np.ndarray, d0: np.ndarray, c2: np.ndarray) -> np.ndarray:
-    s = np.sign(g0)
+    s = np.empty_like(g0)
     for i in range(g0.shape[0]):
-        if abs(g0[i]) <= NEAR_ZERO + NEAR_T * abs(d0[i]):
-            s[i] = np.sign(d0[i]) if abs(d0[i]) > 1e-12 else np.sign(c2[i])
+        s[i] = _start_sign(g0[i], d0[i], c2[i])
     return s
 
 

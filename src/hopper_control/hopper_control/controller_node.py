@@ -13,7 +13,10 @@ from hopper_control.laws import LawConfig, TorqueController
 from hopper_sim.model import Phase, State
 from hopper_sim.node_params import (STREAM_QOS, ParameterError, declare, declare_model, fail,
                                     spin)
-from hopper_sim.ros_convert import from_stamp, to_stamp
+from hopper_sim.ros_convert import FRAME_ID, STATE, from_stamp, to_stamp
+from hopper_sim.wire import FlatCodec
+
+COMMAND = FlatCodec(TorqueCommand)
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 EVENT_NAMES = {PhaseEvent.TOUCHDOWN: "TOUCHDOWN", PhaseEvent.BOTTOM: "BOTTOM",
@@ -42,9 +45,10 @@ class Controller(Node):
         self.pub_hop = self.create_publisher(HopSummary, "/hopper/hop_summary", QoSProfile(
             depth=100, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        # state and events are the hot path: served outside the executor (node_params.spin)
+        # state and events are the hot path: served outside the executor (node_params.spin);
+        # states and commands go as CDR bytes (hopper_sim.wire)
         self.hot_subscriptions = [
-            self.create_subscription(HopperState, "/hopper/state", self.on_state, QOS),
+            self.create_subscription(HopperState, "/hopper/state", self.on_state, QOS, raw=True),
             self.create_subscription(PhaseEvent, "/hopper/events", self.on_event, QOS)]
         self.create_timer(0.01, self.watchdog)
         self.last_state = time.monotonic()
@@ -65,17 +69,16 @@ class Controller(Node):
             self.core.taubar = cfg.taubar
         return SetParametersResult(successful=True)
 
-    def on_state(self, msg: HopperState) -> None:
-        """One command per state sample, stamped with the sample's stamp."""
+    def on_state(self, data: bytes) -> None:
+        """One command per state sample (HopperState CDR), stamped with the sample's stamp."""
         self.last_state = time.monotonic()
-        self.p_last = msg.actuator_length
-        tau = self.core.torque(Phase(msg.phase), msg.actuator_length, msg.actuator_velocity)
-        cmd = TorqueCommand(torque=tau)
-        cmd.header = msg.header
-        self.pub_cmd.publish(cmd)
-        t = from_stamp(msg.header.stamp)
-        if msg.phase == HopperState.STANCE and "t_td" in self.hop and "t_lo" not in self.hop:
-            power = tau * msg.actuator_velocity / self.params.r
+        sec, nanosec, frame, phase, _z, _zdot, p, pdot, _hop = STATE.decode(data)
+        self.p_last = p
+        tau = self.core.torque(Phase(phase), p, pdot)
+        self.pub_cmd.publish(COMMAND.encode(sec, nanosec, frame, tau))
+        t = sec + nanosec * 1e-9
+        if phase == HopperState.STANCE and "t_td" in self.hop and "t_lo" not in self.hop:
+            power = tau * pdot / self.params.r
             dt = 0.0 if self.t_prev is None else t - self.t_prev
             self.hop["energy"] += power * dt
             self.hop["peak_power"] = max(self.hop["peak_power"], power)
@@ -111,6 +114,7 @@ class Controller(Node):
         """No state for longer than state_timeout: command zero torque (the plant limits too)."""
         if time.monotonic() - self.last_state > self.timeout:
             cmd = TorqueCommand(torque=0.0)
+            cmd.header.frame_id = FRAME_ID
             # best guess of the plant's time: last sample stamp plus the wall time since
             cmd.header.stamp = to_stamp((self.t_prev or 0.0) + time.monotonic() - self.last_state)
             self.pub_cmd.publish(cmd)

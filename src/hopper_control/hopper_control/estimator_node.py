@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+from builtin_interfaces.msg import Time
 from hopper_msgs.msg import HopperState, LegSensors, PhaseEvent
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
 
 from hopper_control.estimator import EstimatorConfig, PhaseEstimator
 from hopper_sim.node_params import (STREAM_QOS, ParameterError, declare, declare_model, fail,
                                     spin)
-from hopper_sim.ros_convert import from_stamp
+from hopper_sim.ros_convert import SENSORS, STATE
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -27,27 +29,27 @@ class Estimator(Node):
         self.core = PhaseEstimator(params, cfg)
         self.pub_state = self.create_publisher(HopperState, "/hopper/state", STREAM_QOS)
         self.pub_event = self.create_publisher(PhaseEvent, "/hopper/events", STREAM_QOS)
-        # the sensor stream is the hot path: served outside the executor (node_params.spin)
-        self.hot_subscriptions = [
-            self.create_subscription(LegSensors, "/hopper/sensors", self.on_sensors, QOS)]
+        # the sensor stream is the hot path: served outside the executor (node_params.spin),
+        # and taken and sent as CDR bytes (hopper_sim.wire)
+        self.hot_subscriptions = [self.create_subscription(
+            LegSensors, "/hopper/sensors", self.on_sensors, QOS, raw=True)]
 
-    def on_sensors(self, msg: LegSensors) -> None:
-        """Sensor sample -> filtered state and phase events, stamped with the sample's time."""
-        t = from_stamp(msg.header.stamp)
+    def on_sensors(self, data: bytes) -> None:
+        """Sensor sample (LegSensors CDR) -> filtered state and phase events, stamped with the
+        sample's stamp and frame."""
+        sec, nanosec, frame, z, p, _omega, _leg, torque, _commanded = SENSORS.decode(data)
+        t = sec + nanosec * 1e-9
         if self.core.t_prev is not None and t < self.core.t_prev:
             self.get_logger().warning("sensor time went backwards: estimator reset")
             self.core.reset()
-        est, events = self.core.update(t, msg.body_height, msg.actuator_length,
-                                       msg.motor_torque)
+        est, events = self.core.update(t, z, p, torque)
         for kind, e in events:
             ev = PhaseEvent(event=int(kind), hop=e.hop, body_height=e.z, body_velocity=e.zdot,
                             actuator_velocity=e.pdot)
-            ev.header = msg.header
+            ev.header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame.decode())
             self.pub_event.publish(ev)
-        out = HopperState(phase=int(est.phase), body_height=est.z, body_velocity=est.zdot,
-                          actuator_length=est.p, actuator_velocity=est.pdot, hop=est.hop)
-        out.header = msg.header
-        self.pub_state.publish(out)
+        self.pub_state.publish(STATE.encode(sec, nanosec, frame, int(est.phase), est.z, est.zdot,
+                                            est.p, est.pdot, est.hop))
 
 
 def main(args: list[str] | None = None) -> None:

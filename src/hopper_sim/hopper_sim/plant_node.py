@@ -22,6 +22,10 @@ from hopper_sim.node_params import (STREAM_QOS, ParameterError, declare, declare
                                     spin)
 from hopper_sim.recorder_pace import RecorderPace
 from hopper_sim.sensors import SensorModel, SensorSampler
+from hopper_sim.wire import FlatCodec, split_ns
+
+COMMAND = FlatCodec(TorqueCommand)
+FRAME = rc.FRAME_ID.encode()
 
 STEP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -75,7 +79,7 @@ class Plant(Node):
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.pub_info = self.create_publisher(PlantInfo, "/hopper/plant_info", latched)
         cmd_sub = self.create_subscription(TorqueCommand, "/hopper/torque_command",
-                                           self.on_command, STEP_QOS)
+                                           self.on_command, STEP_QOS, raw=True)
         # lockstep: commands pace the plant, so they skip the executor (node_params.spin)
         self.hot_subscriptions = [cmd_sub] if self.mode == "lockstep" else []
         self.progress_sub = None
@@ -114,15 +118,22 @@ class Plant(Node):
     def publish_sample(self) -> None:
         """Publish the sample for the current sim time (and /clock)."""
         t, x = self.sim.t, self.sim.state
-        values = self.sensors.sample(x, self.sim.phase)
-        hdr = rc.header(t)
+        z, p, omega, leg = self.sensors.sample(x, self.sim.phase)
+        ns = int(round(t * 1e9))
+        sec, nanosec = split_ns(ns)
         applied = self.sim.applied_torque()
-        # the sensor sample first: the estimator works on it while the plant publishes the rest
-        self.pub_sensors.publish(rc.sensors_msg(hdr, values, applied, float(self.sim.y[5])))
+        # the sensor sample first, as CDR bytes (hopper_sim.wire): the estimator works on it
+        # while the plant publishes the rest
+        self.pub_sensors.publish(rc.SENSORS.encode(sec, nanosec, FRAME, z, p, omega, leg,
+                                                   applied, float(self.sim.y[5])))
         self.waiting_since = time.monotonic()
-        self.gate.sample_sent(int(round(t * 1e9)), self.waiting_since)
+        self.gate.sample_sent(ns, self.waiting_since)
         # the rest only to those who listen (a late subscriber is matched, then served): with
         # nobody on them they cost the plant about 30 us a step of building and publishing
+        if not (self.pub_truth.get_subscription_count() or self.pub_joints.get_subscription_count()
+                or self.pub_clock.get_subscription_count()):
+            return
+        hdr = rc.header(t)
         if self.pub_truth.get_subscription_count():
             self.pub_truth.publish(rc.state_msg(hdr, x, self.sim.phase, self.sim.hops))
         if self.pub_joints.get_subscription_count():
@@ -139,17 +150,19 @@ class Plant(Node):
             self.reset()
         self.counts["steps"] += 1
 
-    def on_command(self, msg: TorqueCommand) -> None:
-        """Lockstep: a command for the current sample advances the plant; realtime: hold it."""
-        ok = self.gate.valid(msg.torque)
-        stamp = rc.stamp_ns(msg.header.stamp)
+    def on_command(self, data: bytes) -> None:
+        """Lockstep: a command for the current sample advances the plant; realtime: hold it.
+        (The subscription is raw: ``data`` is the TorqueCommand's CDR, see hopper_sim.wire.)"""
+        sec, nanosec, _frame, torque = COMMAND.decode(data)
+        ok = self.gate.valid(torque)
+        stamp = sec * 1_000_000_000 + nanosec
         self.gate.command_received(stamp, time.monotonic())
         now = int(round(self.sim.t * 1e9))
         if self.mode == "realtime":
             if stamp > now or now - stamp > self.timeout * 1e9:
                 self.counts["stale_stamp"] += 1
             elif ok:  # fresh for command_timeout after the sample it answers
-                self.cmd, self.cmd_t = msg.torque, stamp * 1e-9
+                self.cmd, self.cmd_t = torque, stamp * 1e-9
             return
         if self.degraded and ok and 0 <= now - stamp <= 0.05e9:
             # a controller answers again: back to strict lockstep from the current sample
@@ -160,7 +173,7 @@ class Plant(Node):
             return
         if self.paused or self.degraded or self.finished:
             return
-        self.step(msg.torque if ok else 0.0)
+        self.step(torque if ok else 0.0)
         if not self.reached_end() and not self.brake.hold(self.sim.t, time.monotonic()):
             self.publish_sample()
 

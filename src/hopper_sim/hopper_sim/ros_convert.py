@@ -1,4 +1,5 @@
-"""Conversions between the core's values and hopper_msgs / standard messages (the only place)."""
+"""Conversions between the core's values and hopper_msgs / standard messages (the only place;
+the lockstep hot path's byte form of the same messages is in :mod:`hopper_sim.wire`)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from hopper_sim.model import Phase, State
+from hopper_sim.wire import FlatCodec
+
+FRAME_ID = "hopper"  # every hopper message's header.frame_id
+SENSORS = FlatCodec(LegSensors)
+STATE = FlatCodec(HopperState)
 
 
 def to_stamp(t: float) -> Time:
@@ -30,14 +36,7 @@ def stamp_ns(stamp: Time) -> int:
 
 def header(t: float) -> Header:
     """The header every message of one sample shares (stamp = sample time)."""
-    return Header(stamp=to_stamp(t), frame_id="hopper")
-
-
-def sensors_msg(hdr: Header, values: tuple[float, float, float, float], applied: float,
-                commanded: float) -> LegSensors:
-    z, p, omega, leg = values
-    return LegSensors(header=hdr, body_height=z, actuator_length=p, motor_velocity=omega,
-                      leg_length=leg, motor_torque=applied, commanded_torque=commanded)
+    return Header(stamp=to_stamp(t), frame_id=FRAME_ID)
 
 
 def state_msg(hdr: Header, x: State, phase: Phase, hops: int) -> HopperState:

@@ -2,7 +2,9 @@
 
 1. Lockstep: steps per second of the full graph (plant, estimator, controller as separate
    processes), divided by the raw two-process std_msgs/Float64 ping-pong rate of the same
-   transport measured in the same run (and, for context, a three-process ring).
+   transport measured in the same run (and, for context, a three-process ring). Both with
+   the processes where the kernel puts them and placed as ``./hopper run`` places them
+   (``--cpus auto``: the control chain on one CPU), the ping-pong then on that CPU too.
 2. Realtime at 1 kHz: deadline misses and the latency from a sensor sample to the command that
    answers it, both seen by one observer process.
 """
@@ -23,23 +25,25 @@ from graph_harness import Graph, unique_domain  # noqa: E402
 from ring import ring_rate  # noqa: E402
 
 
-def _graph(plant_overrides: dict):
+def _graph(plant_overrides: dict, cpus: str = ""):
     from hopper_bringup.cli import default_config
     from hopper_bringup.launcher import write_overrides
 
     cfg = str(default_config())
     g = Graph(Path(tempfile.mkdtemp(prefix="hopper-bench-")))
-    extra = str(write_overrides(g.tmp, {"plant": plant_overrides}))
+    pin = {"cpus": cpus} if cpus else {}
+    extra = str(write_overrides(g.tmp, {"plant": {**plant_overrides, **pin}, "estimator": pin,
+                                        "controller": pin}))
     g.start("hopper_sim", "plant", "--params-file", cfg, "--params-file", extra)
-    g.start("hopper_control", "estimator", "--params-file", cfg)
-    g.start("hopper_control", "controller", "--params-file", cfg)
+    g.start("hopper_control", "estimator", "--params-file", cfg, "--params-file", extra)
+    g.start("hopper_control", "controller", "--params-file", cfg, "--params-file", extra)
     return g
 
 
-def lockstep(seconds: float) -> float:
+def lockstep(seconds: float, cpus: str = "") -> float:
     from diagnostic_msgs.msg import DiagnosticArray
 
-    g = _graph({})
+    g = _graph({}, cpus)
     try:
         diags = g.collect(DiagnosticArray, "/diagnostics")
 
@@ -56,12 +60,12 @@ def lockstep(seconds: float) -> float:
         g.close()
 
 
-def realtime(seconds: float) -> dict[str, str]:
+def realtime(seconds: float, cpus: str = "") -> dict[str, str]:
     """Measured inside the plant (its /diagnostics): periods it took late, and the latency from
     publishing a sample to receiving the command stamped with it."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    g = _graph({"timing_mode": "realtime"})
+    g = _graph({"timing_mode": "realtime"}, cpus)
     try:
         diags = g.collect(DiagnosticArray, "/diagnostics")
 
@@ -83,33 +87,40 @@ def realtime(seconds: float) -> dict[str, str]:
 
 
 def main() -> None:
+    from hopper_bringup.launcher import placement
+
     ls_seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 8.0
     rt_seconds = float(sys.argv[2]) if len(sys.argv) > 2 else 60.0
     rounds = int(sys.argv[3]) if len(sys.argv) > 3 else 3
+    chain, _rest = placement("auto")  # as ./hopper run places the graph (this process, which
+    # only reads /diagnostics at 1 Hz, stays unpinned: its children inherit its CPU mask)
+    placements = [("kernel's placement", "")] + ([(f"on CPU {chain}", chain)] if chain else [])
     # interleaved rounds: this shared machine's speed drifts by 2x within minutes, so each
     # ratio is taken between measurements seconds apart, and the medians are reported
-    rows = []
+    rows: dict[str, list] = {label: [] for label, _c in placements}
     for r in range(rounds):
-        ping = ring_rate(2, 4.0, unique_domain())
-        ring3 = ring_rate(3, 4.0, unique_domain())
-        steps = lockstep(ls_seconds)
-        rows.append((ping, ring3, steps))
-        print(f"round {r + 1}: ping-pong {ping:.0f} round trips/s, three-process ring "
-              f"{ring3:.0f} laps/s, lockstep graph {steps:.0f} steps/s; ratios "
-              f"{steps / ping:.2f}, {steps / ring3:.2f}", flush=True)
-    ping, ring3, steps = (float(np.median(c)) for c in zip(*rows))
-    ratio_ping = float(np.median([s_ / p_ for p_, _r, s_ in rows]))
-    ratio_ring = float(np.median([s_ / r_ for _p, r_, s_ in rows]))
-    print(f"two-process ping-pong: {ping:.0f} round trips/s; three-process ring: "
-          f"{ring3:.0f} laps/s (medians)")
-    print(f"lockstep graph: {steps:.0f} steps/s = {steps / 1000:.2f}x real time at 1 kHz "
-          f"(target >= 1.5x); ratio to the ping-pong rate: {ratio_ping:.2f}; to the "
-          f"three-process ring: {ratio_ring:.2f} (medians of {rounds} rounds)")
+        for label, cpus in placements:
+            ping = ring_rate(2, 4.0, unique_domain(), cpus)
+            ring3 = ring_rate(3, 4.0, unique_domain(), cpus)
+            steps = lockstep(ls_seconds, cpus)
+            rows[label].append((ping, ring3, steps))
+            print(f"round {r + 1}, {label}: ping-pong {ping:.0f} round trips/s, three-process "
+                  f"ring {ring3:.0f} laps/s, lockstep graph {steps:.0f} steps/s; ratios "
+                  f"{steps / ping:.2f}, {steps / ring3:.2f}", flush=True)
+    for label, _c in placements:
+        ping, ring3, steps = (float(np.median(c)) for c in zip(*rows[label]))
+        ratio_ping = float(np.median([s_ / p_ for p_, _r, s_ in rows[label]]))
+        ratio_ring = float(np.median([s_ / r_ for _p, r_, s_ in rows[label]]))
+        print(f"{label}: two-process ping-pong {ping:.0f} round trips/s; three-process ring "
+              f"{ring3:.0f} laps/s; lockstep graph {steps:.0f} steps/s = {steps / 1000:.2f}x "
+              f"real time at 1 kHz (target >= 1.5x); ratio to the ping-pong rate "
+              f"{ratio_ping:.2f}, to the three-process ring {ratio_ring:.2f} (medians of "
+              f"{rounds} rounds)")
     if rt_seconds <= 0:
         return
-    rt = realtime(rt_seconds)
-    print(f"realtime 1 kHz: {rt['steps_run']} steps in {rt['wall_run']} s of wall time, "
-          f"{rt['late_ticks_run']} periods taken late (deadline misses), "
+    rt = realtime(rt_seconds, chain)
+    print(f"realtime 1 kHz ({placements[-1][0]}): {rt['steps_run']} steps in {rt['wall_run']} s "
+          f"of wall time, {rt['late_ticks_run']} periods taken late (deadline misses), "
           f"{rt['commands_later_than_period']} of {rt['commands_answered']} commands later than "
           f"one period; sample -> command latency p50 {rt['latency_p50_ms']} ms, "
           f"p99 {rt['latency_p99_ms']} ms (whole run incl. start-up)")

@@ -4,7 +4,8 @@ Each member is served by the same loop as the hopper's nodes (``node_params._spi
 reused wait set instead of ``spin_once`` per message), so the ratio of the graph to this ring is
 the cost of the hopper's own work and messages, not of the executor.
 
-Run as ``python bench/ring.py N SECONDS``: prints hops (one-way messages) per second of the ring.
+Run as ``python bench/ring.py N SECONDS [CPUS]``: prints laps per second of the ring (CPUS: pin
+every member there, as ``./hopper run --cpus`` pins the control chain).
 Process 0 starts the ring and counts laps; process i forwards /ring/i to /ring/i+1.
 """
 
@@ -16,13 +17,17 @@ import sys
 import time
 
 
-def member(i: int, n: int, seconds: float) -> None:
+def member(i: int, n: int, seconds: float, cpus: str = "") -> None:
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64
 
     rclpy.init()
     node = rclpy.create_node(f"ring_{i}")
+    if cpus:
+        from hopper_sim.node_params import parse_cpus, pin_process
+
+        pin_process(parse_cpus(cpus))
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     pub = node.create_publisher(Float64, f"/ring/m{(i + 1) % n}", qos)
     laps = [0]
@@ -59,12 +64,12 @@ def member(i: int, n: int, seconds: float) -> None:
     rclpy.try_shutdown()
 
 
-def ring_rate(n: int, seconds: float, domain: int) -> float:
+def ring_rate(n: int, seconds: float, domain: int, cpus: str = "") -> float:
     """Laps per second of an n-process ring (each lap is n one-way messages)."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    others = [subprocess.Popen([sys.executable, __file__, "member", str(i), str(n), str(seconds)],
-                               env=env) for i in range(1, n)]
-    out = subprocess.run([sys.executable, __file__, "member", "0", str(n), str(seconds)],
+    others = [subprocess.Popen([sys.executable, __file__, "member", str(i), str(n), str(seconds),
+                                cpus], env=env) for i in range(1, n)]
+    out = subprocess.run([sys.executable, __file__, "member", "0", str(n), str(seconds), cpus],
                          env=env, capture_output=True, text=True, timeout=seconds + 60)
     for p in others:
         p.kill()
@@ -74,6 +79,8 @@ def ring_rate(n: int, seconds: float, domain: int) -> float:
 
 if __name__ == "__main__":
     if sys.argv[1] == "member":
-        member(int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]))
+        member(int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]),
+               sys.argv[5] if len(sys.argv) > 5 else "")
     else:
-        print(ring_rate(int(sys.argv[1]), float(sys.argv[2]), 77))
+        print(ring_rate(int(sys.argv[1]), float(sys.argv[2]), 77,
+                        sys.argv[3] if len(sys.argv) > 3 else ""))

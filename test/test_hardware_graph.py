@@ -279,4 +279,9 @@ def test_the_same_estimator_and_controller_for_both_plants(tmp_path):
     for name in ("estimator", "controller"):
         assert sim[name][:-1] == hw[name][:-1]  # same executable, same configuration file
         assert o_sim.get(name) == o_hw.get(name)  # and the same overrides
-    assert o_hw["driver"]["ros__parameters"] == {"arm_on_start": True, "port": "/dev/ttyACM0"}
+    from hopper_bringup.launcher import placement
+
+    chain = {"cpus": placement("auto")[0]} if placement("auto")[0] else {}
+    assert o_hw["driver"]["ros__parameters"] == {"arm_on_start": True, "port": "/dev/ttyACM0",
+                                                 **chain}  # and on the chain's CPU, like the plant
+    assert o_sim["plant"]["ros__parameters"].get("cpus") == chain.get("cpus")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
 
-from hopper_bringup.launcher import node_commands, node_specs
+from hopper_bringup.launcher import node_commands, node_specs, placement
 
 
 def _load_launch_file():
@@ -60,8 +60,9 @@ def test_launch_file_lists_the_launchers_nodes_and_parameters(monkeypatch, tmp_p
     for name, mod in fakes.items():
         monkeypatch.setitem(sys.modules, name, mod)
     items = _load_launch_file().generate_launch_description()
-    assert set(args) == {"controller", "params", "seed", "duration", "plant", "port", "arm"}
-    assert args["controller"] == "paper" and args["duration"] == "0"
+    assert set(args) == {"controller", "params", "seed", "duration", "plant", "port", "arm",
+                         "cpus"}
+    assert args["controller"] == "paper" and args["duration"] == "0" and args["cpus"] == "auto"
     opaque = [i for i in items if hasattr(i, "function")][0]
     opaque.function(None)
     from hopper_bringup.cli import default_config
@@ -76,8 +77,10 @@ def test_launch_file_lists_the_launchers_nodes_and_parameters(monkeypatch, tmp_p
     cmds = node_commands(default_config(), "raibert", 5, tmp_path, duration=3.0)
     assert [c[0] for c in cmds] == ["plant", "estimator", "controller"]
     overrides = yaml.safe_load((tmp_path / "overrides.yaml").read_text())
-    assert overrides == {"plant": {"ros__parameters": {"seed": 5, "run_until": 3.0}},
-                         "controller": {"ros__parameters": {"law": "raibert"}}}
+    chain = {"cpus": placement("auto")[0]} if placement("auto")[0] else {}
+    assert overrides == {"plant": {"ros__parameters": {"seed": 5, "run_until": 3.0, **chain}},
+                         "controller": {"ros__parameters": {"law": "raibert", **chain}},
+                         **({"estimator": {"ros__parameters": chain}} if chain else {})}
     assert all(c[1][-4:] == ["--params-file", str(default_config()), "--params-file",
                              str(tmp_path / "overrides.yaml")] for c in cmds)
 
@@ -93,4 +96,21 @@ def test_launch_file_hardware_arguments_swap_the_plant_for_the_driver(monkeypatc
     assert [(n["package"], n["executable"]) for n in recorded] == [
         ("hopper_hw", "driver"), ("hopper_control", "estimator"),
         ("hopper_control", "controller")]
-    assert recorded[0]["parameters"][1] == {"port": "/dev/ttyACM0", "arm_on_start": True}
+    chain = {"cpus": placement("auto")[0]} if placement("auto")[0] else {}
+    assert recorded[0]["parameters"][1] == {"port": "/dev/ttyACM0", "arm_on_start": True,
+                                            **chain}
+
+
+def test_overrides_file_has_no_yaml_aliases(tmp_path):
+    """rcl's parameter parser reads no anchors: one dict shared by two nodes is written out
+    twice, not as &id001 / *id001 (the plant then never started)."""
+    import yaml
+
+    from hopper_bringup.launcher import write_overrides
+
+    shared = {"cpus": "1"}
+    path = write_overrides(tmp_path, {"estimator": shared, "controller": shared})
+    text = path.read_text()
+    assert "&" not in text and "*" not in text
+    assert yaml.safe_load(text) == {"estimator": {"ros__parameters": shared},
+                                    "controller": {"ros__parameters": shared}}

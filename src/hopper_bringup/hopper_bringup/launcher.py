@@ -14,6 +14,33 @@ from pathlib import Path
 NODES = [("hopper_sim", "plant"), ("hopper_control", "estimator"),
          ("hopper_control", "controller")]
 PLANTS = {"sim": ("hopper_sim", "plant"), "hardware": ("hopper_hw", "driver")}
+CHAIN = ("plant", "driver", "estimator", "controller")  # the nodes of one control step
+
+
+def placement(cpus: str = "auto") -> tuple[str, str]:
+    """``--cpus``: the ``cpus`` parameter of the control chain (plant or driver, estimator,
+    controller) and of everything else (recorder, the launcher itself); '' leaves a process
+    where the kernel puts it (and a ``cpus`` in the YAML applies).
+
+    - ``auto``: on a machine with two or more CPUs, the chain on the last one and the rest on
+      the others. A control step is a chain of three messages, each waking the next node; on
+      the same CPU that wake-up is much cheaper than across CPUs (the lockstep graph ran about
+      1.3x faster here, bench/bench_graph.py), and the recorder keeps a CPU of its own.
+    - ``none``: no pinning.
+    - a CPU list (``taskset -c`` form: '1', '0,2', '0-3'): the chain there, the rest unpinned.
+    """
+    import os
+
+    from hopper_sim.node_params import cpu_text, parse_cpus
+
+    if cpus == "none":
+        return "", ""
+    if cpus == "auto":
+        allowed = sorted(os.sched_getaffinity(0))
+        if len(allowed) < 2:
+            return "", ""
+        return str(allowed[-1]), cpu_text(allowed[:-1])
+    return cpu_text(parse_cpus(cpus, "--cpus") or ()), ""
 
 
 def executable(pkg: str, exe: str) -> Path:
@@ -25,17 +52,21 @@ def executable(pkg: str, exe: str) -> Path:
 
 def node_specs(params_file: str | Path, controller: str, seed: int,
                record: str | Path | None = None, duration: float = 0.0, plant: str = "sim",
-               port: str | None = None, arm: bool = False) -> list[dict]:
+               port: str | None = None, arm: bool = False, cpus: str = "auto") -> list[dict]:
     """The graph: package, executable, node name and parameters (files and overrides) of every
     node. ``./hopper run`` and ``launch/hopper.launch.py`` both build from this. With
     ``plant="hardware"`` the hardware driver takes the simulator's place; the estimator and the
-    controller are the same nodes with the same parameters."""
+    controller are the same nodes with the same parameters. ``cpus``: see :func:`placement`."""
+    chain_cpus, other_cpus = placement(cpus)
     specs = []
     if record:  # first, so that it listens before the plant takes its first step
+        rec: dict = {"output": str(record)}
+        if other_cpus:
+            rec["cpus"] = other_cpus
         specs.append({"package": "hopper_bag", "executable": "recorder", "name": "recorder",
-                      "parameters": [str(params_file), {"output": str(record)}]})
+                      "parameters": [str(params_file), rec]})
     for pkg, exe in [PLANTS[plant], *NODES[1:]]:
-        overrides: dict = {}
+        overrides: dict = {"cpus": chain_cpus} if chain_cpus else {}
         if exe == "driver":
             overrides["arm_on_start"] = bool(arm)
             if port:
@@ -58,19 +89,23 @@ def write_overrides(directory: Path, overrides: dict[str, dict]) -> Path:
     does not override a value that the file sets for that node; a second file does.)"""
     import yaml
 
+    class Plain(yaml.SafeDumper):  # rcl's parameter parser reads no YAML anchors (&id001)
+        def ignore_aliases(self, data) -> bool:  # noqa: ANN001
+            return True
+
     path = Path(directory) / "overrides.yaml"
-    path.write_text(yaml.safe_dump({node: {"ros__parameters": values}
-                                    for node, values in overrides.items() if values}))
+    path.write_text(yaml.dump({node: {"ros__parameters": values}
+                               for node, values in overrides.items() if values}, Dumper=Plain))
     return path
 
 
 def node_commands(params_file: Path, controller: str, seed: int, workdir: Path,
                   record: str | Path | None = None, duration: float = 0.0,
                   plant: str = "sim", port: str | None = None,
-                  arm: bool = False) -> list[tuple[str, list[str]]]:
+                  arm: bool = False, cpus: str = "auto") -> list[tuple[str, list[str]]]:
     """The processes of the graph as ``ros2 run`` would start them: the configuration file,
     then a file with the command line's overrides (written into ``workdir``)."""
-    specs = node_specs(params_file, controller, seed, record, duration, plant, port, arm)
+    specs = node_specs(params_file, controller, seed, record, duration, plant, port, arm, cpus)
     extra = write_overrides(workdir, {s["name"]: s["parameters"][1] for s in specs})
     return [(s["name"], [str(executable(s["package"], s["executable"])), "--ros-args",
                          "--params-file", str(params_file), "--params-file", str(extra)])
@@ -98,6 +133,13 @@ def run(args: argparse.Namespace) -> int:
     from hopper_sim.params import params_from_yaml
 
     l0 = params_from_yaml(cfg, "plant").l0  # the configured robot's leg length
+    from hopper_sim.node_params import ParameterError, parse_cpus, pin_process
+
+    try:
+        chain_cpus, other_cpus = placement(args.cpus)
+    except ParameterError as exc:
+        print(f"hopper run: error: {exc}", file=sys.stderr)
+        return 2
     listener = _Listener(env, rows, l0)  # listening before the graph starts: no hop is missed
     record = Path(args.record).resolve() if args.record else None
     if record is not None and record.exists():
@@ -110,14 +152,17 @@ def run(args: argparse.Namespace) -> int:
         return 2
     for name, cmd in node_commands(cfg, args.controller, args.seed, logdir, record,
                                    args.duration if args.plant == "sim" else 0.0, args.plant,
-                                   args.port, args.arm):
+                                   args.port, args.arm, args.cpus):
         log = open(logdir / f"{name}.log", "wb")
         procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                        start_new_session=True)
+    if other_cpus:  # the launcher's own node off the control chain's CPU (only now: the nodes
+        pin_process(parse_cpus(other_cpus))  # inherit the mask of the process that starts them)
     arming = "armed on the first command" if args.arm else "disarmed: call /driver/arm"
     what = "simulated" if args.plant == "sim" else f"wall clock, port {args.port}, {arming}"
+    where = f", control chain on CPU {chain_cpus}" if chain_cpus else ""
     print(f"hopper run: plant {args.plant}, controller {args.controller}, {args.duration} s "
-          f"({what}), domain {args.domain}, config {cfg} (logs: {logdir})", flush=True)
+          f"({what}), domain {args.domain}{where}, config {cfg} (logs: {logdir})", flush=True)
     try:
         failed = listener.watch(args, procs)
     except KeyboardInterrupt:
@@ -258,4 +303,8 @@ def add_subcommands(sub) -> None:  # noqa: ANN001
     r.add_argument("--record", metavar="DIR", help="record a rosbag2 (MCAP) bag into DIR (new)")
     r.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "42")))
     r.add_argument("--wall-limit", type=float, default=600.0, help="give up after [s]")
+    r.add_argument("--cpus", default="auto",
+                   help="CPU placement: auto (default: plant/driver, estimator and controller "
+                   "on the last CPU, recorder and launcher on the others), none (the kernel's; "
+                   "a 'cpus' in the YAML applies), or a CPU list for the control chain, e.g. 1")
     r.set_defaults(func=run)

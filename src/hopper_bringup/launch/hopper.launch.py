@@ -1,6 +1,6 @@
 """ROS 2 launch file for a full ROS install: the same graph as ``./hopper run``.
 
-    ros2 launch hopper_bringup hopper.launch.py controller:=paper params:=/path/to.yaml seed:=1
+    ros2 launch hopper_bringup hopper.launch.py controller:=paper params:=/path/to.yaml seed:=1 cpus:=auto
 
 It is a thin mirror of the launcher: the node list and their arguments come from
 ``hopper_bringup.launcher.node_specs`` so the two cannot drift apart.
@@ -24,7 +24,8 @@ def generate_launch_description():  # noqa: ANN201 - launch API
                            duration=float(LaunchConfiguration("duration").perform(context)),
                            plant=LaunchConfiguration("plant").perform(context),
                            port=LaunchConfiguration("port").perform(context) or None,
-                           arm=LaunchConfiguration("arm").perform(context) == "true")
+                           arm=LaunchConfiguration("arm").perform(context) == "true",
+                           cpus=LaunchConfiguration("cpus").perform(context))
         return [Node(package=s["package"], executable=s["executable"], name=s["name"],
                      parameters=s["parameters"], output="screen") for s in specs]
 
@@ -42,5 +43,8 @@ def generate_launch_description():  # noqa: ANN201 - launch API
         DeclareLaunchArgument("duration", default_value="0",
                               description="the plant holds still after this many simulated "
                               "seconds (0: runs on)"),
+        DeclareLaunchArgument("cpus", default_value="auto",
+                              description="auto | none | a CPU list for the control chain "
+                              "(see ./hopper run --cpus)"),
         OpaqueFunction(function=nodes),
     ])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import fields
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
@@ -32,13 +33,76 @@ def declare_model(node) -> HopperParams:  # noqa: ANN001
     return HopperParams(**values)
 
 
+def parse_cpus(text: str, name: str = "cpus") -> set[int] | None:
+    """A CPU list as ``taskset -c`` writes it ('1', '0,2', '0-3', '0-1,3') -> the set of CPUs;
+    '' -> None (no pinning). Every CPU must be one this process may run on."""
+    text = str(text).strip()
+    if not text:
+        return None
+    allowed = sorted(os.sched_getaffinity(0))
+    have = cpu_text(allowed)
+    cpus: set[int] = set()
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.partition("-")
+            cpus.update(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        cpus = set()
+    if not cpus or not cpus <= set(allowed):
+        raise ParameterError(f"{name} = {text!r}: allowed: CPUs of {have} (this machine's, as "
+                             "'1', '0,2' or '0-3'), or '' for no pinning")
+    return cpus
+
+
+def cpu_text(cpus) -> str:  # noqa: ANN001
+    """[0, 1, 2, 5] -> '0-2,5'."""
+    out, run = [], []
+    for c in sorted(cpus):
+        if run and c != run[-1] + 1:
+            out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+            run = []
+        run.append(c)
+    if run:
+        out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+    return ",".join(out)
+
+
+def pin_process(cpus: set[int]) -> None:
+    """Every thread of this process (the interpreter's, rclpy's, the DDS library's) onto
+    ``cpus``; threads started later inherit the mask of the thread that starts them."""
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except ProcessLookupError:  # the thread ended meanwhile
+            pass
+
+
+def apply_cpus(node) -> None:  # noqa: ANN001
+    """The ``cpus`` parameter every hopper node has: pin the node's process to those CPUs.
+
+    Lockstep is a chain of wake-ups (plant -> estimator -> controller -> plant), and on this
+    2-core machine a wake-up across cores costs far more than one on the same core: with the
+    three nodes on one CPU the lockstep graph ran about 1.3x faster (bench/bench_graph.py).
+    ``./hopper run --cpus`` sets it for the graph (default: the chain on one CPU, the recorder
+    on the others)."""
+    try:
+        cpus = parse_cpus(declare(node, "cpus", "", "pin this node's process to these CPUs "
+                                  "('1', '0,2', '0-3'; '' = no pinning)"))
+    except ParameterError as exc:
+        fail(node, exc)
+    if cpus is not None:
+        pin_process(cpus)
+        node.get_logger().info(f"pinned to CPU {cpu_text(cpus)}")
+
+
 def spin(factory, args: list[str] | None = None) -> None:  # noqa: ANN001
     """Jazzy's node main, with a graceful stop: SIGINT and SIGTERM only set a flag, the callback
     that runs finishes (a plant step is never cut in half, a KeyboardInterrupt never lands in
     compiled code), then the node is cleaned up and the process exits 0.
 
-    ``factory()`` builds the node; ``on_exit()``, if the node has it, runs before the node is
-    destroyed (the recorder finishes its bag there). A node that lists subscriptions in
+    ``factory()`` builds the node; its ``cpus`` parameter then pins the process
+    (:func:`apply_cpus`). ``on_exit()``, if the node has it, runs before the node is destroyed
+    (the recorder finishes its bag there). A node that lists subscriptions in
     ``hot_subscriptions`` has them served by :func:`_spin_hot`."""
     import signal
     import time
@@ -54,6 +118,7 @@ def spin(factory, args: list[str] | None = None) -> None:  # noqa: ANN001
     node = None
     try:
         node = factory()
+        apply_cpus(node)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         if getattr(node, "hot_subscriptions", None):
@@ -146,4 +211,5 @@ def fail(node, exc: Exception) -> None:  # noqa: ANN001
     raise SystemExit(2) from exc
 
 
-__all__ = ["declare", "declare_model", "fail", "spin", "ParameterError", "STREAM_QOS"]
+__all__ = ["apply_cpus", "cpu_text", "declare", "declare_model", "fail", "parse_cpus", "pin_process", "spin",
+           "ParameterError", "STREAM_QOS"]

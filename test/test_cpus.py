@@ -1,0 +1,93 @@
+"""CPU placement: the nodes' ``cpus`` parameter and ``./hopper run --cpus``."""
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+from graph_harness import Graph, run_cli
+from hopper_bringup.launcher import node_specs, placement, write_overrides
+from hopper_sim.node_params import ParameterError, cpu_text, parse_cpus
+
+ALLOWED = sorted(os.sched_getaffinity(0))
+TWO = pytest.mark.skipif(len(ALLOWED) < 2, reason="needs two CPUs")
+
+
+def test_cpu_lists_read_like_taskset():
+    first = ALLOWED[0]
+    assert parse_cpus("") is None and parse_cpus("  ") is None
+    assert parse_cpus(str(first)) == {first}
+    assert parse_cpus(cpu_text(ALLOWED)) == set(ALLOWED)
+    assert cpu_text([0, 1, 2, 5, 7, 8]) == "0-2,5,7-8"
+    for bad in ("99", "a", "1-0", "0,", "-1", "0-99"):
+        with pytest.raises(ParameterError, match=rf"cpus = '{bad}': allowed: CPUs of "
+                           rf"{cpu_text(ALLOWED)}"):
+            parse_cpus(bad)
+
+
+@TWO
+def test_auto_puts_the_control_chain_on_one_cpu_and_the_rest_elsewhere(tmp_path):
+    chain, rest = placement("auto")
+    assert chain == str(ALLOWED[-1]) and parse_cpus(rest) == set(ALLOWED[:-1])
+    assert placement("none") == ("", "")
+    assert placement(str(ALLOWED[0])) == (str(ALLOWED[0]), "")
+    specs = {s["name"]: s["parameters"][1] for s in node_specs("cfg.yaml", "paper", 1,
+                                                               record=tmp_path / "bag")}
+    assert {n: o.get("cpus") for n, o in specs.items()} == {
+        "recorder": rest, "plant": chain, "estimator": chain, "controller": chain}
+    specs = node_specs("cfg.yaml", "paper", 1, cpus="none")
+    assert all("cpus" not in s["parameters"][1] for s in specs)
+
+
+def _threads_cpus(pid: int) -> set[str]:
+    lists = set()
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        for line in Path(f"/proc/{pid}/task/{tid}/status").read_text().splitlines():
+            if line.startswith("Cpus_allowed_list:"):
+                lists.add(line.split(":")[1].strip())
+    return lists
+
+
+@TWO
+def test_a_nodes_cpus_parameter_pins_all_its_threads():
+    from hopper_bringup.cli import default_config
+
+    g = Graph(Path(tempfile.mkdtemp(prefix="hopper-cpus-")))
+    try:
+        target = str(ALLOWED[0])
+        extra = write_overrides(g.tmp, {"estimator": {"cpus": target}})
+        p = g.start("hopper_control", "estimator", "--params-file", str(default_config()),
+                    "--params-file", str(extra))
+        end = time.monotonic() + 30
+        while time.monotonic() < end and "pinned to CPU" not in p.stderr():
+            assert p.popen.poll() is None, p.stderr()
+            time.sleep(0.1)
+        assert f"pinned to CPU {target}" in p.stderr()
+        threads = len(os.listdir(f"/proc/{p.popen.pid}/task"))
+        assert threads > 3  # the interpreter's and the DDS library's threads
+        assert _threads_cpus(p.popen.pid) == {target}
+    finally:
+        g.close()
+
+
+def test_a_bad_cpus_parameter_names_itself_and_the_allowed_cpus():
+    from hopper_bringup.cli import default_config
+
+    g = Graph(Path(tempfile.mkdtemp(prefix="hopper-cpus-")))
+    try:
+        extra = write_overrides(g.tmp, {"controller": {"cpus": "99"}})
+        p = g.start("hopper_control", "controller", "--params-file", str(default_config()),
+                    "--params-file", str(extra))
+        assert p.popen.wait(timeout=60) == 2
+        assert f"cpus = '99': allowed: CPUs of {cpu_text(ALLOWED)}" in p.stderr()
+    finally:
+        g.close()
+
+
+def test_run_refuses_a_bad_cpu_list_before_starting_anything():
+    out = run_cli(["run", "--duration", "1", "--cpus", "0-99"], timeout=120)
+    assert out.returncode == 2
+    assert "--cpus = '0-99': allowed: CPUs of" in out.stderr
+    assert "hopper run: plant" not in out.stdout  # nothing was started

@@ -118,12 +118,13 @@ def main() -> None:
               f"{rounds} rounds)")
     if rt_seconds <= 0:
         return
-    rt = realtime(rt_seconds, chain)
-    print(f"realtime 1 kHz ({placements[-1][0]}): {rt['steps_run']} steps in {rt['wall_run']} s "
-          f"of wall time, {rt['late_ticks_run']} periods taken late (deadline misses), "
-          f"{rt['commands_later_than_period']} of {rt['commands_answered']} commands later than "
-          f"one period; sample -> command latency p50 {rt['latency_p50_ms']} ms, "
-          f"p99 {rt['latency_p99_ms']} ms (whole run incl. start-up)")
+    for label, cpus in placements:
+        rt = realtime(rt_seconds, cpus)
+        print(f"realtime 1 kHz, {label}: {rt['steps_run']} steps in {rt['wall_run']} s of wall "
+              f"time, {rt['late_ticks_run']} periods taken late (deadline misses), "
+              f"{rt['commands_later_than_period']} of {rt['commands_answered']} commands later "
+              f"than one period; sample -> command latency p50 {rt['latency_p50_ms']} ms, "
+              f"p99 {rt['latency_p99_ms']} ms (whole run incl. start-up)", flush=True)
 
 
 if __name__ == "__main__":

@@ -24,8 +24,8 @@ def placement(cpus: str = "auto") -> tuple[str, str]:
 
     - ``auto``: on a machine with two or more CPUs, the chain on the last one and the rest on
       the others. A control step is a chain of three messages, each waking the next node; on
-      the same CPU that wake-up is much cheaper than across CPUs (the lockstep graph ran about
-      1.3x faster here, bench/bench_graph.py), and the recorder keeps a CPU of its own.
+      the same CPU that wake-up is much cheaper than across CPUs (the lockstep graph ran
+      1.3-1.5x faster here, bench/bench_graph.py), and the recorder keeps a CPU of its own.
     - ``none``: no pinning.
     - a CPU list (``taskset -c`` form: '1', '0,2', '0-3'): the chain there, the rest unpinned.
     """

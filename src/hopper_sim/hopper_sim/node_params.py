@@ -82,7 +82,7 @@ def apply_cpus(node) -> None:  # noqa: ANN001
 
     Lockstep is a chain of wake-ups (plant -> estimator -> controller -> plant), and on this
     2-core machine a wake-up across cores costs far more than one on the same core: with the
-    three nodes on one CPU the lockstep graph ran about 1.3x faster (bench/bench_graph.py).
+    three nodes on one CPU the lockstep graph ran 1.3-1.5x faster (bench/bench_graph.py).
     ``./hopper run --cpus`` sets it for the graph (default: the chain on one CPU, the recorder
     on the others)."""
     try:

@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 from graph_harness import run_cli, unique_domain
 
@@ -87,3 +88,13 @@ def test_run_record_writes_a_complete_bag(tmp_path):
         first = next(reader.deserialize(raw, c.msgtype) for c, _t, raw in reader.messages()
                      if c.topic == "/hopper/sensors")
     assert (first.header.stamp.sec, first.header.stamp.nanosec) == (0, 0)
+    # --cpus auto (the default): the control chain on one CPU, the recorder on the others;
+    # each node says where it pinned itself in its log (the launcher prints the folder)
+    from hopper_bringup.launcher import placement
+
+    chain, rest = placement("auto")
+    if chain:
+        logs = Path(out.stdout.split("(logs: ")[1].split(")")[0])
+        for name, cpus in [("plant", chain), ("estimator", chain), ("controller", chain),
+                           ("recorder", rest)]:
+            assert f"pinned to CPU {cpus}" in (logs / f"{name}.log").read_text(), name

@@ -3,10 +3,11 @@
 1. Lockstep: steps per second of the full graph (plant, estimator, controller as separate
    processes), divided by the raw two-process std_msgs/Float64 ping-pong rate of the same
    transport measured in the same run (and, for context, a three-process ring). Both with
-   the processes where the kernel puts them and placed as ``./hopper run`` places them
-   (``--cpus auto``: the control chain on one CPU), the ping-pong then on that CPU too.
-2. Realtime at 1 kHz: deadline misses and the latency from a sensor sample to the command that
-   answers it, both seen by one observer process.
+   the processes where the kernel puts them and placed as ``./hopper run`` places a lockstep
+   graph (``--cpus auto``: the control chain on one CPU), the ping-pong then on that CPU too.
+2. Realtime at 1 kHz, in both placements (``./hopper run`` leaves a realtime graph to the
+   kernel): deadline misses and the latency from a sensor sample to the command that answers
+   it, both measured in the plant.
 """
 
 from __future__ import annotations

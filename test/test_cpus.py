@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from graph_harness import Graph, run_cli
-from hopper_bringup.launcher import node_specs, placement, write_overrides
+from hopper_bringup.launcher import node_specs, placement, runs_lockstep, write_overrides
 from hopper_sim.node_params import ParameterError, cpu_text, parse_cpus
 
 ALLOWED = sorted(os.sched_getaffinity(0))
@@ -27,18 +27,40 @@ def test_cpu_lists_read_like_taskset():
             parse_cpus(bad)
 
 
+def _placed(specs: list[dict]) -> dict[str, str | None]:
+    return {s["name"]: s["parameters"][1].get("cpus") for s in specs}
+
+
 @TWO
-def test_auto_puts_the_control_chain_on_one_cpu_and_the_rest_elsewhere(tmp_path):
+def test_auto_puts_the_lockstep_chain_on_one_cpu_and_the_rest_elsewhere(tmp_path):
+    from hopper_bringup.cli import default_config
+
+    cfg = default_config()
+    assert runs_lockstep(cfg)
     chain, rest = placement("auto")
     assert chain == str(ALLOWED[-1]) and parse_cpus(rest) == set(ALLOWED[:-1])
     assert placement("none") == ("", "")
     assert placement(str(ALLOWED[0])) == (str(ALLOWED[0]), "")
-    specs = {s["name"]: s["parameters"][1] for s in node_specs("cfg.yaml", "paper", 1,
-                                                               record=tmp_path / "bag")}
-    assert {n: o.get("cpus") for n, o in specs.items()} == {
+    assert _placed(node_specs(cfg, "paper", 1, record=tmp_path / "bag")) == {
         "recorder": rest, "plant": chain, "estimator": chain, "controller": chain}
-    specs = node_specs("cfg.yaml", "paper", 1, cpus="none")
-    assert all("cpus" not in s["parameters"][1] for s in specs)
+    assert set(_placed(node_specs(cfg, "paper", 1, cpus="none")).values()) == {None}
+
+
+def test_auto_leaves_realtime_graphs_to_the_kernel(tmp_path):
+    """Realtime (the simulator's timing_mode, or the hardware driver): no pinning by auto; an
+    explicit list still pins the chain."""
+    from hopper_bringup.cli import default_config
+
+    rt = tmp_path / "rt.yaml"
+    rt.write_text("plant:\n  ros__parameters:\n    timing_mode: realtime\n")
+    assert not runs_lockstep(rt) and not runs_lockstep(default_config(), plant="hardware")
+    assert placement("auto", lockstep=False) == ("", "")
+    assert set(_placed(node_specs(rt, "paper", 1)).values()) == {None}
+    assert set(_placed(node_specs(default_config(), "paper", 1, plant="hardware",
+                                  port="/dev/null")).values()) == {None}
+    first = str(ALLOWED[0])
+    assert _placed(node_specs(rt, "paper", 1, cpus=first)) == {
+        "plant": first, "estimator": first, "controller": first}
 
 
 def _threads_cpus(pid: int) -> set[str]:

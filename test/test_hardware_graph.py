@@ -276,12 +276,12 @@ def test_the_same_estimator_and_controller_for_both_plants(tmp_path):
     (sim, o_sim), (hw, o_hw) = runs["sim"], runs["hardware"]
     assert set(sim) == {"plant", "estimator", "controller"}
     assert set(hw) == {"driver", "estimator", "controller"}
+    def _unplaced(o: dict | None) -> dict:  # overrides but the CPU placement
+        return {k: v for k, v in ((o or {}).get("ros__parameters") or {}).items() if k != "cpus"}
+
     for name in ("estimator", "controller"):
         assert sim[name][:-1] == hw[name][:-1]  # same executable, same configuration file
-        assert o_sim.get(name) == o_hw.get(name)  # and the same overrides
-    from hopper_bringup.launcher import placement
-
-    chain = {"cpus": placement("auto")[0]} if placement("auto")[0] else {}
-    assert o_hw["driver"]["ros__parameters"] == {"arm_on_start": True, "port": "/dev/ttyACM0",
-                                                 **chain}  # and on the chain's CPU, like the plant
-    assert o_sim["plant"]["ros__parameters"].get("cpus") == chain.get("cpus")
+        assert _unplaced(o_sim.get(name)) == _unplaced(o_hw.get(name))  # and the same overrides
+    # --cpus auto pins the lockstep simulation's chain, and leaves a realtime driver's alone
+    assert o_hw["driver"]["ros__parameters"] == {"arm_on_start": True, "port": "/dev/ttyACM0"}
+    assert all("cpus" not in (o_hw.get(n) or {}).get("ros__parameters", {}) for n in hw)

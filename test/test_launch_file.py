@@ -96,9 +96,8 @@ def test_launch_file_hardware_arguments_swap_the_plant_for_the_driver(monkeypatc
     assert [(n["package"], n["executable"]) for n in recorded] == [
         ("hopper_hw", "driver"), ("hopper_control", "estimator"),
         ("hopper_control", "controller")]
-    chain = {"cpus": placement("auto")[0]} if placement("auto")[0] else {}
-    assert recorded[0]["parameters"][1] == {"port": "/dev/ttyACM0", "arm_on_start": True,
-                                            **chain}
+    # realtime hardware: --cpus auto leaves the driver where the kernel puts it
+    assert recorded[0]["parameters"][1] == {"port": "/dev/ttyACM0", "arm_on_start": True}
 
 
 def test_overrides_file_has_no_yaml_aliases(tmp_path):

@@ -80,8 +80,10 @@ class Plant(Node):
         self.pub_info = self.create_publisher(PlantInfo, "/hopper/plant_info", latched)
         cmd_sub = self.create_subscription(TorqueCommand, "/hopper/torque_command",
                                            self.on_command, STEP_QOS, raw=True)
-        # lockstep: commands pace the plant, so they skip the executor (node_params.spin)
-        self.hot_subscriptions = [cmd_sub] if self.mode == "lockstep" else []
+        # commands skip the executor (node_params.spin): in lockstep they pace the plant; in
+        # realtime the 1 kHz tick and the command both go through the same loop, which cut the
+        # share of commands later than one period from 29 % to 5 % here (bench_graph.py)
+        self.hot_subscriptions = [cmd_sub]
         self.progress_sub = None
         if self.mode == "lockstep":  # a recorder's progress brakes the lockstep plant
             self.progress_sub = self.create_subscription(

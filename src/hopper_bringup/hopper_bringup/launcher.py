@@ -14,7 +14,6 @@ from pathlib import Path
 NODES = [("hopper_sim", "plant"), ("hopper_control", "estimator"),
          ("hopper_control", "controller")]
 PLANTS = {"sim": ("hopper_sim", "plant"), "hardware": ("hopper_hw", "driver")}
-CHAIN = ("plant", "driver", "estimator", "controller")  # the nodes of one control step
 
 
 def placement(cpus: str = "auto", lockstep: bool = True) -> tuple[str, str]:

@@ -1,6 +1,6 @@
 """ROS 2 launch file for a full ROS install: the same graph as ``./hopper run``.
 
-    ros2 launch hopper_bringup hopper.launch.py controller:=paper params:=/path/to.yaml seed:=1 cpus:=auto
+    ros2 launch hopper_bringup hopper.launch.py controller:=paper params:=my.yaml seed:=1
 
 It is a thin mirror of the launcher: the node list and their arguments come from
 ``hopper_bringup.launcher.node_specs`` so the two cannot drift apart.

@@ -13,10 +13,7 @@ from hopper_control.laws import LawConfig, TorqueController
 from hopper_sim.model import Phase, State
 from hopper_sim.node_params import (STREAM_QOS, ParameterError, declare, declare_model, fail,
                                     spin)
-from hopper_sim.ros_convert import FRAME_ID, STATE, from_stamp, to_stamp
-from hopper_sim.wire import FlatCodec
-
-COMMAND = FlatCodec(TorqueCommand)
+from hopper_sim.ros_convert import COMMAND, FRAME_ID, STATE, from_stamp, to_stamp
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 EVENT_NAMES = {PhaseEvent.TOUCHDOWN: "TOUCHDOWN", PhaseEvent.BOTTOM: "BOTTOM",

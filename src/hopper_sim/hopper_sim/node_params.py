@@ -83,8 +83,8 @@ def apply_cpus(node) -> None:  # noqa: ANN001
     Lockstep is a chain of wake-ups (plant -> estimator -> controller -> plant), and on this
     2-core machine a wake-up across cores costs far more than one on the same core: with the
     three nodes on one CPU the lockstep graph ran 1.3-1.5x faster (bench/bench_graph.py).
-    ``./hopper run --cpus`` sets it for the graph (default: the chain on one CPU, the recorder
-    on the others)."""
+    ``./hopper run --cpus`` sets it for the graph (default: a lockstep simulation's chain on
+    one CPU, the recorder on the others; see ``hopper_bringup.launcher.placement``)."""
     try:
         cpus = parse_cpus(declare(node, "cpus", "", "pin this node's process to these CPUs "
                                   "('1', '0,2', '0-3'; '' = no pinning)"))
@@ -211,5 +211,5 @@ def fail(node, exc: Exception) -> None:  # noqa: ANN001
     raise SystemExit(2) from exc
 
 
-__all__ = ["apply_cpus", "cpu_text", "declare", "declare_model", "fail", "parse_cpus", "pin_process", "spin",
-           "ParameterError", "STREAM_QOS"]
+__all__ = ["apply_cpus", "cpu_text", "declare", "declare_model", "fail", "parse_cpus",
+           "pin_process", "spin", "ParameterError", "STREAM_QOS"]

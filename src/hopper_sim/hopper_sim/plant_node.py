@@ -22,9 +22,8 @@ from hopper_sim.node_params import (STREAM_QOS, ParameterError, declare, declare
                                     spin)
 from hopper_sim.recorder_pace import RecorderPace
 from hopper_sim.sensors import SensorModel, SensorSampler
-from hopper_sim.wire import FlatCodec, split_ns
+from hopper_sim.wire import split_ns
 
-COMMAND = FlatCodec(TorqueCommand)
 FRAME = rc.FRAME_ID.encode()
 
 STEP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -132,15 +131,16 @@ class Plant(Node):
         self.gate.sample_sent(ns, self.waiting_since)
         # the rest only to those who listen (a late subscriber is matched, then served): with
         # nobody on them they cost the plant about 30 us a step of building and publishing
-        if not (self.pub_truth.get_subscription_count() or self.pub_joints.get_subscription_count()
-                or self.pub_clock.get_subscription_count()):
+        truth, joints, clock = (pub.get_subscription_count()
+                                for pub in (self.pub_truth, self.pub_joints, self.pub_clock))
+        if not (truth or joints or clock):
             return
         hdr = rc.header(t)
-        if self.pub_truth.get_subscription_count():
+        if truth:
             self.pub_truth.publish(rc.state_msg(hdr, x, self.sim.phase, self.sim.hops))
-        if self.pub_joints.get_subscription_count():
+        if joints:
             self.pub_joints.publish(rc.joint_state_msg(hdr, x, applied))
-        if self.pub_clock.get_subscription_count():
+        if clock:
             self.pub_clock.publish(Clock(clock=hdr.stamp))
 
     def step(self, torque: float) -> None:
@@ -155,7 +155,7 @@ class Plant(Node):
     def on_command(self, data: bytes) -> None:
         """Lockstep: a command for the current sample advances the plant; realtime: hold it.
         (The subscription is raw: ``data`` is the TorqueCommand's CDR, see hopper_sim.wire.)"""
-        sec, nanosec, _frame, torque = COMMAND.decode(data)
+        sec, nanosec, _frame, torque = rc.COMMAND.decode(data)
         ok = self.gate.valid(torque)
         stamp = sec * 1_000_000_000 + nanosec
         self.gate.command_received(stamp, time.monotonic())

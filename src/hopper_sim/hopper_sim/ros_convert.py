@@ -4,7 +4,7 @@ the lockstep hot path's byte form of the same messages is in :mod:`hopper_sim.wi
 from __future__ import annotations
 
 from builtin_interfaces.msg import Time
-from hopper_msgs.msg import HopperState, LegSensors
+from hopper_msgs.msg import HopperState, LegSensors, TorqueCommand
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
@@ -12,8 +12,9 @@ from hopper_sim.model import Phase, State
 from hopper_sim.wire import FlatCodec
 
 FRAME_ID = "hopper"  # every hopper message's header.frame_id
-SENSORS = FlatCodec(LegSensors)
+SENSORS = FlatCodec(LegSensors)  # the hot path's byte forms (hopper_sim.wire)
 STATE = FlatCodec(HopperState)
+COMMAND = FlatCodec(TorqueCommand)
 
 
 def to_stamp(t: float) -> Time:

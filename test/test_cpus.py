@@ -41,14 +41,14 @@ def test_auto_puts_the_lockstep_chain_on_one_cpu_and_the_rest_elsewhere(tmp_path
     assert chain == str(ALLOWED[-1]) and parse_cpus(rest) == set(ALLOWED[:-1])
     assert placement("none") == ("", "")
     assert placement(str(ALLOWED[0])) == (str(ALLOWED[0]), "")
-    assert _placed(node_specs(cfg, "paper", 1, record=tmp_path / "bag")) == {
-        "recorder": rest, "plant": chain, "estimator": chain, "controller": chain}
+    assert _placed(node_specs(cfg, "paper", 1)) == {
+        "plant": chain, "estimator": chain, "controller": chain}
     assert set(_placed(node_specs(cfg, "paper", 1, cpus="none")).values()) == {None}
 
 
-def test_auto_leaves_realtime_graphs_to_the_kernel(tmp_path):
-    """Realtime (the simulator's timing_mode, or the hardware driver): no pinning by auto; an
-    explicit list still pins the chain."""
+def test_auto_leaves_realtime_and_recorded_graphs_to_the_kernel(tmp_path):
+    """Realtime (the simulator's timing_mode, or the hardware driver) and recording: no pinning
+    by auto; an explicit list still pins the chain."""
     from hopper_bringup.cli import default_config
 
     rt = tmp_path / "rt.yaml"
@@ -58,6 +58,9 @@ def test_auto_leaves_realtime_graphs_to_the_kernel(tmp_path):
     assert set(_placed(node_specs(rt, "paper", 1)).values()) == {None}
     assert set(_placed(node_specs(default_config(), "paper", 1, plant="hardware",
                                   port="/dev/null")).values()) == {None}
+    assert placement("auto", recording=True) == ("", "")
+    assert set(_placed(node_specs(default_config(), "paper", 1,
+                                  record=tmp_path / "bag")).values()) == {None}
     first = str(ALLOWED[0])
     assert _placed(node_specs(rt, "paper", 1, cpus=first)) == {
         "plant": first, "estimator": first, "controller": first}

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from graph_harness import run_cli, unique_domain
+from hopper_bringup.launcher import placement
 
 
 KNOWN_RCLPY_FLAKE = "Unable to convert call argument '0' to Python object"
@@ -32,6 +33,16 @@ def test_run_hops_through_the_graph_and_stops_cleanly(tmp_path):
     apex = [float(ln.split("apex")[1].split("m")[0]) for ln in hops[-3:]]
     assert all(0.08 < a < 0.14 for a in apex), hops
     assert "summary:" in out.stdout
+    # --cpus auto (the default) on a lockstep graph: the chain pinned to one CPU; each node
+    # says where it pinned itself in its log (the launcher prints the folder)
+    chain, _rest = placement("auto")
+    if chain:
+        for name in ("plant", "estimator", "controller"):
+            assert f"pinned to CPU {chain}" in _logs(out, name), name
+
+
+def _logs(out: subprocess.CompletedProcess, name: str) -> str:
+    return (Path(out.stdout.split("(logs: ")[1].split(")")[0]) / f"{name}.log").read_text()
 
 
 def test_bad_controller_parameter_fails_with_its_name(tmp_path):
@@ -88,13 +99,7 @@ def test_run_record_writes_a_complete_bag(tmp_path):
         first = next(reader.deserialize(raw, c.msgtype) for c, _t, raw in reader.messages()
                      if c.topic == "/hopper/sensors")
     assert (first.header.stamp.sec, first.header.stamp.nanosec) == (0, 0)
-    # --cpus auto (the default): the control chain on one CPU, the recorder on the others;
-    # each node says where it pinned itself in its log (the launcher prints the folder)
-    from hopper_bringup.launcher import placement
+    # with a recorder, --cpus auto leaves every process where the kernel puts it
+    assert not any("pinned to CPU" in _logs(out, n)
+                   for n in ("recorder", "plant", "estimator", "controller"))
 
-    chain, rest = placement("auto")
-    if chain:
-        logs = Path(out.stdout.split("(logs: ")[1].split(")")[0])
-        for name, cpus in [("plant", chain), ("estimator", chain), ("controller", chain),
-                           ("recorder", rest)]:
-            assert f"pinned to CPU {cpus}" in (logs / f"{name}.log").read_text(), name

@@ -16,18 +16,21 @@ NODES = [("hopper_sim", "plant"), ("hopper_control", "estimator"),
 PLANTS = {"sim": ("hopper_sim", "plant"), "hardware": ("hopper_hw", "driver")}
 
 
-def placement(cpus: str = "auto", lockstep: bool = True) -> tuple[str, str]:
+def placement(cpus: str = "auto", lockstep: bool = True,
+              recording: bool = False) -> tuple[str, str]:
     """``--cpus``: the ``cpus`` parameter of the control chain (plant or driver, estimator,
     controller) and of everything else (recorder, the launcher itself); '' leaves a process
     where the kernel puts it (and a ``cpus`` in the YAML applies).
 
     - ``auto``: for a lockstep simulation on a machine with two or more CPUs, the chain on the
-      last CPU and the rest on the others. A lockstep step is a chain of three messages, each
-      waking the next node; on the same CPU that wake-up is much cheaper than across CPUs
-      (the lockstep graph ran 1.3-1.5x faster here, bench/bench_graph.py), and the recorder
-      keeps a CPU of its own. In realtime (``timing_mode: realtime``, or the hardware driver)
-      no pinning: on one CPU the sample -> command latency was lower (p50 0.41 against 0.55
-      ms) but 1 kHz periods were taken late more often (189-420 against 101-147 in 21 s).
+      last CPU and the launcher on the others. A lockstep step is a chain of three messages,
+      each waking the next node; on the same CPU that wake-up is much cheaper than across
+      CPUs (the lockstep graph ran 1.3-1.5x faster here, bench/bench_graph.py). No pinning in
+      realtime (``timing_mode: realtime``, or the hardware driver): on one CPU the sample ->
+      command latency was lower (p50 0.41 against 0.55 ms) but 1 kHz periods were taken late
+      more often (189-420 against 101-147 in 21 s). None with a recorder either: it paces a
+      lockstep graph, and with the chain pinned its 20 s runs went 1.26-1.36x real time
+      against 1.37-1.50x where the kernel put everything.
     - ``none``: no pinning.
     - a CPU list (``taskset -c`` form: '1', '0,2', '0-3'): the chain there, the rest unpinned.
     """
@@ -39,7 +42,7 @@ def placement(cpus: str = "auto", lockstep: bool = True) -> tuple[str, str]:
         return "", ""
     if cpus == "auto":
         allowed = sorted(os.sched_getaffinity(0))
-        if len(allowed) < 2 or not lockstep:
+        if len(allowed) < 2 or not lockstep or recording:
             return "", ""
         return str(allowed[-1]), cpu_text(allowed[:-1])
     return cpu_text(parse_cpus(cpus, "--cpus") or ()), ""
@@ -74,14 +77,11 @@ def node_specs(params_file: str | Path, controller: str, seed: int,
     node. ``./hopper run`` and ``launch/hopper.launch.py`` both build from this. With
     ``plant="hardware"`` the hardware driver takes the simulator's place; the estimator and the
     controller are the same nodes with the same parameters. ``cpus``: see :func:`placement`."""
-    chain_cpus, other_cpus = placement(cpus, runs_lockstep(params_file, plant))
+    chain_cpus, _other = placement(cpus, runs_lockstep(params_file, plant), bool(record))
     specs = []
     if record:  # first, so that it listens before the plant takes its first step
-        rec: dict = {"output": str(record)}
-        if other_cpus:
-            rec["cpus"] = other_cpus
         specs.append({"package": "hopper_bag", "executable": "recorder", "name": "recorder",
-                      "parameters": [str(params_file), rec]})
+                      "parameters": [str(params_file), {"output": str(record)}]})
     for pkg, exe in [PLANTS[plant], *NODES[1:]]:
         overrides: dict = {"cpus": chain_cpus} if chain_cpus else {}
         if exe == "driver":
@@ -153,7 +153,8 @@ def run(args: argparse.Namespace) -> int:
     from hopper_sim.node_params import ParameterError, parse_cpus, pin_process
 
     try:
-        chain_cpus, other_cpus = placement(args.cpus, runs_lockstep(cfg, args.plant))
+        chain_cpus, other_cpus = placement(args.cpus, runs_lockstep(cfg, args.plant),
+                                           bool(args.record))
     except ParameterError as exc:
         print(f"hopper run: error: {exc}", file=sys.stderr)
         return 2
@@ -321,8 +322,8 @@ def add_subcommands(sub) -> None:  # noqa: ANN001
     r.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "42")))
     r.add_argument("--wall-limit", type=float, default=600.0, help="give up after [s]")
     r.add_argument("--cpus", default="auto",
-                   help="CPU placement: auto (default; lockstep simulation: plant, estimator "
-                   "and controller on the last CPU, recorder and launcher on the others; "
-                   "realtime and hardware: the kernel's), none (the kernel's; a 'cpus' in the "
-                   "YAML applies), or a CPU list for the control chain, e.g. 1")
+                   help="CPU placement: auto (default; a lockstep simulation without --record: "
+                   "plant, estimator and controller on the last CPU, the launcher on the "
+                   "others; realtime, hardware or recording: the kernel's), none (the kernel's; "
+                   "a 'cpus' in the YAML applies), or a CPU list for the control chain, e.g. 1")
     r.set_defaults(func=run)

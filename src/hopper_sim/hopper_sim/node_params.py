@@ -84,7 +84,7 @@ def apply_cpus(node) -> None:  # noqa: ANN001
     2-core machine a wake-up across cores costs far more than one on the same core: with the
     three nodes on one CPU the lockstep graph ran 1.3-1.5x faster (bench/bench_graph.py).
     ``./hopper run --cpus`` sets it for the graph (default: a lockstep simulation's chain on
-    one CPU, the recorder on the others; see ``hopper_bringup.launcher.placement``)."""
+    one CPU when nothing records; see ``hopper_bringup.launcher.placement``)."""
     try:
         cpus = parse_cpus(declare(node, "cpus", "", "pin this node's process to these CPUs "
                                   "('1', '0,2', '0-3'; '' = no pinning)"))

@@ -43,6 +43,17 @@ def _apexes(truth, t0, t1):
     return out
 
 
+def _pause(g, on: bool) -> None:
+    """The plant's ~/pause service (std_srvs/SetBool), called from the test's node."""
+    from std_srvs.srv import SetBool
+
+    if not hasattr(g, "pause_client"):
+        g.pause_client = g.rcl().create_client(SetBool, "/plant/pause")
+    assert g.pause_client.wait_for_service(timeout_sec=10)
+    done = g.pause_client.call_async(SetBool.Request(data=on))
+    assert g.spin_until(done.done, timeout=10) and done.result().success
+
+
 def _assert_resumed(apexes):
     """Hopping is back: it goes on, and grows again from its lowest hop (the paper's law at
     taubar 1.2 Nm climbs back slowly from low hops, about 2-3 mm a hop)."""
@@ -59,17 +70,29 @@ def test_controller_killed_mid_stance_then_restarted(tmp_path):
         sensors = g.collect(LegSensors, "/hopper/sensors", QOS)
         commands = g.collect(TorqueCommand, "/hopper/torque_command", QOS)
         cfg, procs = _start_graph(g)
-        assert g.spin_until(lambda: truth and truth[-1].hop >= 4 and commands
-                            and _t(truth[-1]) - _t(truth[0]) > 1.2  # a hop of history
-                            and truth[-1].phase == HopperState.STANCE
-                            and truth[-1].body_velocity < 0, timeout=120)
+        # Mid-stance, for sure: this process sees the streams tens of ms late, and at 2x real
+        # time that is a good part of a 0.16 s stance, so the plant is paused (its service),
+        # and the controller is killed only if the plant holds before maximum compression
+        # (else it runs on to the next stance). The whole thrust then goes missing.
+        for _attempt in range(10):
+            assert g.spin_until(lambda: truth and truth[-1].hop >= 4 and commands
+                                and _t(truth[-1]) - _t(truth[0]) > 1.2  # a hop of history
+                                and truth[-1].phase == HopperState.STANCE
+                                and truth[-1].body_velocity < 0, timeout=120)
+            _pause(g, True)
+            g.spin_until(lambda: False, timeout=0.3)  # the streams catch up with the plant
+            if truth[-1].phase == HopperState.STANCE and truth[-1].body_velocity < 0:
+                break
+            _pause(g, False)
+            assert g.spin_until(lambda: truth[-1].phase == HopperState.FLIGHT, timeout=30)
+        else:
+            raise AssertionError("the plant never held before maximum compression")
         g.kill(procs["controller"])
-        t_kill = _t(truth[-1])
+        t_kill = _t(truth[-1])  # the sample the plant holds at
         wall_kill = time.monotonic()
-        # the plant waits its wall-clock timeout (0.5 s), then runs on with zero torque. The
-        # dead controller's last command says which sample it answered last: this process
-        # sees the streams late, by tens of ms on a loaded machine, so t_kill is only a lower
-        # bound of the moment of death
+        _pause(g, False)
+        # the plant waits its wall-clock timeout (0.5 s), then runs on with zero torque; the
+        # dead controller's last command says which sample it answered last
         g.spin_until(lambda: False, timeout=0.8)
         # (answers to samples are on the 1 ms grid; the controller's own zero-torque
         # commands while it lacked input carry guessed stamps, which the plant refuses)

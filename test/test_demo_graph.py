@@ -102,4 +102,3 @@ def test_run_record_writes_a_complete_bag(tmp_path):
     # with a recorder, --cpus auto leaves every process where the kernel puts it
     assert not any("pinned to CPU" in _logs(out, n)
                    for n in ("recorder", "plant", "estimator", "controller"))
-

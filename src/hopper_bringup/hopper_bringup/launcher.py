@@ -19,8 +19,8 @@ PLANTS = {"sim": ("hopper_sim", "plant"), "hardware": ("hopper_hw", "driver")}
 def placement(cpus: str = "auto", lockstep: bool = True,
               recording: bool = False) -> tuple[str, str]:
     """``--cpus``: the ``cpus`` parameter of the control chain (plant or driver, estimator,
-    controller) and of everything else (recorder, the launcher itself); '' leaves a process
-    where the kernel puts it (and a ``cpus`` in the YAML applies).
+    controller), and the CPUs of the launcher itself; '' leaves a process where the kernel
+    puts it (and a ``cpus`` in the YAML applies). The recorder is never pinned.
 
     - ``auto``: for a lockstep simulation on a machine with two or more CPUs, the chain on the
       last CPU and the launcher on the others. A lockstep step is a chain of three messages,

@@ -9,7 +9,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from hopper_sim.model import Phase, State
-from hopper_sim.wire import FlatCodec
+from hopper_sim.wire import FlatCodec, split_ns
 
 FRAME_ID = "hopper"  # every hopper message's header.frame_id
 SENSORS = FlatCodec(LegSensors)  # the hot path's byte forms (hopper_sim.wire)
@@ -18,13 +18,13 @@ COMMAND = FlatCodec(TorqueCommand)
 
 
 def to_stamp(t: float) -> Time:
-    ns = int(round(t * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    return stamp_from_ns(int(round(t * 1e9)))
 
 
 def stamp_from_ns(ns: int) -> Time:
     """Exact: a stamp made from integer nanoseconds compares equal to them again."""
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nanosec = split_ns(ns)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def from_stamp(stamp: Time) -> float:

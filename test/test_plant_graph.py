@@ -35,8 +35,7 @@ def _run_lockstep(tmp_path, seed: int, garbage: bool = False):
             pub.publish(cmd)
 
         node.create_subscription(LegSensors, "/hopper/sensors", answer, qos)
-        g.start("hopper_sim", "plant", "-p", f"seed:={seed}", "-p", "drop_height:=0.65",
-                "-p", "command_wait_wall:=5.0")
+        g.start("hopper_sim", "plant", "-p", f"seed:={seed}", "-p", "drop_height:=0.65")
         assert g.spin_until(lambda: len(samples) >= N_SAMPLES, timeout=60), len(samples)
         return g, samples
     except BaseException:

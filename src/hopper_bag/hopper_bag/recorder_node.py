@@ -13,7 +13,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from hopper_bag.writer import BagWriter, qos_dict
-from hopper_sim.node_params import spin
+from hopper_sim.node_params import declare_lease, spin, watch_qos
 
 DEFAULT_TOPICS = [
     ("/hopper/sensors", "hopper_msgs/msg/LegSensors"),
@@ -65,8 +65,9 @@ class Recorder(Node):
                 _msg_class(known[topic]), topic,
                 lambda data, topic=topic: self.on_message(topic, data), qos, raw=True))
         self.sensor_count = 0
-        self.pub_progress = self.create_publisher(Time, "/hopper/recorder/progress", QoSProfile(
-            depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        # a lockstep plant holds for a recorder that falls behind, for as long as it lives
+        self.pub_progress = self.create_publisher(Time, "/hopper/recorder/progress",
+                                                  watch_qos(declare_lease(self)))
         self.get_logger().info(f"recording {len(topics)} topics into {out}")
 
     def on_exit(self) -> None:

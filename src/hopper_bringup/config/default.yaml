@@ -19,14 +19,18 @@
     J: 0.00027          # kg m^2, motor + screw inertia
     lead: 0.005         # m/rev, ball screw lead
     p_min: 0.0          # m, nut end stop (actuator rest length)
+    # s: DDS liveliness lease of the nodes' streams. A lockstep plant waits for its controller
+    # and estimator (and a recorder) as long as they live, and takes a node for gone when its
+    # lease expires (killed) or it leaves the graph. A process stopped (a debugger) for more
+    # than about a third of this may be taken for gone: raise it for debugging.
+    liveliness_lease: 5.0
 
 plant:
   ros__parameters:
     control_rate: 1000.0      # Hz
     timing_mode: lockstep     # lockstep | realtime
     drop_height: 0.70         # m, body height of the drop from rest (>= l0)
-    command_timeout: 0.02     # s of sim time (realtime); lockstep waits command_wait_wall
-    command_wait_wall: 0.5    # s of wall time a lockstep step waits for its command
+    command_timeout: 0.02     # s (realtime): a command older than this is stale
     sensor_noise: true        # encoder quantisation + potentiometer noise
     seed: 1
 
@@ -40,4 +44,4 @@ controller:
     taubar: 1.2               # N m, stance torque level (paper law)
     kp: 80.0                  # N m/m, flight PD stiffness on p
     kd: 10.0                  # N m s/m, flight PD damping
-    state_timeout: 0.02       # s; no state for longer -> zero torque
+    state_timeout: 0.02       # s (realtime, hardware); no state for longer -> zero torque

@@ -9,22 +9,13 @@ last ``min_dwell`` before it may end, so sensor noise cannot produce a second to
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
 
+from hopper_control.cycle import CycleTracker, EventKind
 from hopper_sim.model import Phase
 from hopper_sim.params import HopperParams
-
-
-class EventKind(IntEnum):
-    """Values match ``hopper_msgs/PhaseEvent``."""
-
-    TOUCHDOWN = 0
-    BOTTOM = 1
-    LIFTOFF = 2
-    APEX = 3
 
 
 class Estimate(NamedTuple):
@@ -93,8 +84,7 @@ class PhaseEstimator:
         self.phase_since = -np.inf
         self.hop = 0
         self.t_prev: float | None = None
-        self.bottom_done = True
-        self.apex_done = True
+        self.cycle = CycleTracker()  # BOTTOM and APEX from the phase and the velocity
 
     def update(self, t: float, z: float, p: float, torque: float
                ) -> tuple[Estimate, list[tuple[EventKind, Estimate]]]:
@@ -114,30 +104,21 @@ class PhaseEstimator:
         acc_p = (prm.eta * torque / prm.r - f_s) / prm.alpha
         if not self.kz.ready:  # (re)started mid-run: take the phase the height says
             self.phase = Phase.STANCE if z < prm.l0 - 1e-3 else Phase.FLIGHT
-            self.bottom_done = self.apex_done = True
+            self.cycle.reset(self.phase)
         if dt > 0 or not self.kz.ready:
             self.kz.step(z, acc_z, dt, q)
             self.kp.step(p, acc_p, dt, cfg.accel_noise_p)
         zh, zdh = self.kz.x
         ph, pdh = self.kp.x
-        events: list[tuple[EventKind, Estimate]] = []
         dwell = t - self.phase_since >= cfg.min_dwell
         if self.phase == Phase.FLIGHT and zh <= prm.l0 and zdh < 0 and dwell:
             self.phase, self.phase_since = Phase.STANCE, t
             self.hop += 1
-            self.bottom_done = False
-            events.append((EventKind.TOUCHDOWN, self._est(t)))
         elif self.phase == Phase.STANCE and zh >= prm.l0 and zdh > 0 and dwell:
             self.phase, self.phase_since = Phase.FLIGHT, t
-            self.apex_done = False
-            events.append((EventKind.LIFTOFF, self._est(t)))
-        elif self.phase == Phase.STANCE and not self.bottom_done and zdh >= 0:
-            self.bottom_done = True
-            events.append((EventKind.BOTTOM, self._est(t)))
-        elif self.phase == Phase.FLIGHT and not self.apex_done and zdh <= 0:
-            self.apex_done = True
-            events.append((EventKind.APEX, self._est(t)))
-        return self._est(t), events
+        est = self._est(t)
+        kind = self.cycle.update(self.phase, zdh)
+        return est, ([] if kind is None else [(kind, est)])
 
     def _est(self, t: float) -> Estimate:
         return Estimate(t, self.phase, self.kz.x[0], self.kz.x[1], self.kp.x[0], self.kp.x[1],

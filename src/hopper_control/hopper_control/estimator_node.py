@@ -9,8 +9,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from hopper_control.estimator import EstimatorConfig, PhaseEstimator
-from hopper_sim.node_params import (STREAM_QOS, ParameterError, declare, declare_model, fail,
-                                    spin)
+from hopper_sim.node_params import (ParameterError, declare, declare_lease, declare_model, fail,
+                                    spin, stream_qos)
 from hopper_sim.ros_convert import SENSORS, STATE
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -24,11 +24,13 @@ class Estimator(Node):
             cfg = EstimatorConfig(
                 min_dwell=declare(self, "min_dwell", 0.02, "shortest phase [s]", 0.0, 1.0),
                 z_noise=declare(self, "z_noise", 10e-6, "z measurement sigma [m]", 1e-9, 0.1))
+            lease = declare_lease(self)
         except ParameterError as exc:
             fail(self, exc)
         self.core = PhaseEstimator(params, cfg)
-        self.pub_state = self.create_publisher(HopperState, "/hopper/state", STREAM_QOS)
-        self.pub_event = self.create_publisher(PhaseEvent, "/hopper/events", STREAM_QOS)
+        # both offer liveliness: a lockstep plant watches this process through /hopper/events
+        self.pub_state = self.create_publisher(HopperState, "/hopper/state", stream_qos(lease))
+        self.pub_event = self.create_publisher(PhaseEvent, "/hopper/events", stream_qos(lease))
         # the sensor stream is the hot path: served outside the executor (node_params.spin),
         # and taken and sent as CDR bytes (hopper_sim.wire)
         self.hot_subscriptions = [self.create_subscription(

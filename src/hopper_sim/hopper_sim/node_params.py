@@ -6,14 +6,45 @@ import os
 from dataclasses import fields
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.duration import Duration
+from rclpy.qos import LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_sim.params import HopperParams, ParameterError
 
+LEASE = 5.0  # s, default DDS liveliness lease of the graph's nodes (parameter liveliness_lease)
 
-# Publishers of the 1 kHz streams: a reliable writer keeps 1 s of samples for a reader that falls
-# behind (the recorder writing a chunk); with depth 10 it overwrote them before they were acked.
-STREAM_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+def declare_lease(node) -> float:  # noqa: ANN001
+    """The ``liveliness_lease`` every node of the control chain has (one value for all, in the
+    configuration's wildcard section: a reader asks for the lease its writers offer)."""
+    return declare(node, "liveliness_lease", LEASE, "DDS liveliness lease [s]: a node that "
+                   "asserts nothing for this long is taken for gone (a process stopped for "
+                   "more than about a third of it, e.g. in a debugger, may be)", 0.1, 3600.0)
+
+
+def live_qos_policies(lease: float) -> dict:
+    """The QoSProfile arguments of an AUTOMATIC liveliness with ``lease`` [s]."""
+    return {"liveliness": LivelinessPolicy.AUTOMATIC,
+            "liveliness_lease_duration": Duration(nanoseconds=int(lease * 1e9))}
+
+
+def stream_qos(lease: float = LEASE) -> QoSProfile:
+    """Publishers of the 1 kHz streams: a reliable writer keeps 1 s of samples for a reader that
+    falls behind (the recorder writing a chunk; with depth 10 it overwrote them before they were
+    acked), and offers liveliness with ``lease``: its process is alive while DDS asserts it."""
+    return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                      **live_qos_policies(lease))
+
+
+def watch_qos(lease: float = LEASE, depth: int = 10) -> QoSProfile:
+    """Reliable, with liveliness ``lease``: a subscription with it gets liveliness events (the
+    writer's process is taken for gone when DDS hears nothing of it for ``lease``), a publisher
+    with it offers that lease."""
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      **live_qos_policies(lease))
+
+
+STREAM_QOS = stream_qos()
 
 
 def declare(node, name: str, default, description: str, lo: float | None = None,  # noqa: ANN001
@@ -211,5 +242,6 @@ def fail(node, exc: Exception) -> None:  # noqa: ANN001
     raise SystemExit(2) from exc
 
 
-__all__ = ["apply_cpus", "cpu_text", "declare", "declare_model", "fail", "parse_cpus",
-           "pin_process", "spin", "ParameterError", "STREAM_QOS"]
+__all__ = ["apply_cpus", "cpu_text", "declare", "declare_lease", "declare_model", "fail",
+           "live_qos_policies", "parse_cpus", "pin_process", "spin", "stream_qos", "watch_qos",
+           "LEASE", "ParameterError", "STREAM_QOS"]

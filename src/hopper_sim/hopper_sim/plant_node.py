@@ -7,8 +7,10 @@ import time
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from hopper_msgs.msg import HopperState, LegSensors, PlantInfo, TorqueCommand
+from hopper_msgs.msg import (HopperState, HopSummary, LegSensors, PhaseEvent, PlantInfo,
+                             TorqueCommand)
 from rclpy.node import Node
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -18,8 +20,9 @@ from hopper_sim import ros_convert as rc
 from hopper_sim.command_gate import CommandGate
 from hopper_sim.hybrid import HybridSimulator
 from hopper_sim.model import ModelError, State
-from hopper_sim.node_params import (STREAM_QOS, ParameterError, declare, declare_model, fail,
-                                    spin)
+from hopper_sim.peers import Peer
+from hopper_sim.node_params import (STREAM_QOS, ParameterError, declare, declare_lease,
+                                    declare_model, fail, spin, watch_qos)
 from hopper_sim.recorder_pace import RecorderPace
 from hopper_sim.sensors import SensorModel, SensorSampler
 from hopper_sim.wire import split_ns
@@ -27,6 +30,7 @@ from hopper_sim.wire import split_ns
 FRAME = rc.FRAME_ID.encode()
 
 STEP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LOOK_AFTER = 0.01  # s of wall time waiting for a command before the plant looks at its peers
 
 
 class Plant(Node):
@@ -39,8 +43,6 @@ class Plant(Node):
             self.drop = declare(self, "drop_height", 0.70, "drop from rest at z [m] (>= l0)",
                                 0.0, 5.0)
             self.timeout = declare(self, "command_timeout", 0.02, "stale command [s]", 0.0, 10.0)
-            self.wait_wall = declare(self, "command_wait_wall", 0.5,
-                                     "lockstep: wall time to wait for a command [s]", 0.001, 60.0)
             self.pace = declare(self, "degraded_pace", 1.0, "lockstep without commands: "
                                 "zero-torque sim seconds per wall second", 0.01, 10.0)
             self.listeners = declare(self, "wait_for_subscribers", 1,
@@ -50,8 +52,7 @@ class Plant(Node):
                                      "and report it on /diagnostics [s] (0: run on)", 0.0, 1e9)
             lag = declare(self, "record_max_lag", 0.25, "lockstep: hold while the recorder is "
                           "this far behind [sim s]", 0.01, 10.0)
-            wait = declare(self, "record_wait_wall", 5.0, "lockstep: give up on a recorder "
-                           "silent this long [s]", 0.01, 60.0)
+            lease = declare_lease(self)
             noise = declare(self, "sensor_noise", True, "encoder quantisation and pot noise")
             seed = declare(self, "seed", 1, "sensor noise seed")
             if self.mode not in ("lockstep", "realtime"):
@@ -65,7 +66,7 @@ class Plant(Node):
         self.sim = HybridSimulator(self.params)
         self.sensors = SensorSampler(self.params, SensorModel(enabled=noise, seed=seed), self.dt)
         self.gate = CommandGate(self.params.tau_hat, self.dt)
-        self.brake = RecorderPace(lag, wait)
+        self.brake = RecorderPace(lag)
         self.counts = self.gate.counts
         self.rt_origin: float | None = None
         self.paused = False
@@ -84,9 +85,21 @@ class Plant(Node):
         # share of commands later than one period from 29 % to 5 % here (bench_graph.py)
         self.hot_subscriptions = [cmd_sub]
         self.progress_sub = None
-        if self.mode == "lockstep":  # a recorder's progress brakes the lockstep plant
+        # lockstep waits for its peers as long as they live (hopper_sim.peers): liveliness is
+        # read on a low-rate topic of each (whose writer offers the lease), and a recorder's
+        # progress brakes the plant
+        self.controller = Peer("controller", "/hopper/torque_command", "/hopper/hop_summary")
+        self.estimator = Peer("estimator", "/hopper/state", "/hopper/events")
+        self.recorder = Peer("recorder", "/hopper/recorder/progress",
+                             "/hopper/recorder/progress")
+        if self.mode == "lockstep":
             self.progress_sub = self.create_subscription(
-                Time, "/hopper/recorder/progress", self.on_progress, STEP_QOS)
+                Time, self.recorder.beacon, self.on_progress, watch_qos(lease),
+                event_callbacks=self.liveliness(self.recorder))
+            for peer, kind in ((self.controller, HopSummary), (self.estimator, PhaseEvent)):
+                self.create_subscription(kind, peer.beacon, lambda _m: None,
+                                         watch_qos(lease, depth=1), raw=True,
+                                         event_callbacks=self.liveliness(peer))
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(SetBool, "~/pause", self.on_pause)
         self.create_timer(1.0, self.publish_diagnostics)
@@ -176,7 +189,7 @@ class Plant(Node):
         if self.paused or self.degraded or self.finished:
             return
         self.step(torque if ok else 0.0)
-        if not self.reached_end() and not self.brake.hold(self.sim.t, time.monotonic()):
+        if not self.reached_end() and not self.brake.hold(self.sim.t):
             self.publish_sample()
 
     def on_progress(self, msg: Time) -> None:
@@ -198,12 +211,17 @@ class Plant(Node):
             else:
                 self.brake.progress(rc.stamp_ns(taken[0]) * 1e-9)
 
+    @staticmethod
+    def liveliness(peer: Peer) -> SubscriptionEventCallbacks:
+        return SubscriptionEventCallbacks(liveliness=lambda info: peer.liveliness(
+            info.alive_count))
+
+    def gone(self, peer: Peer) -> bool:
+        return peer.gone(self.count_publishers(peer.stream))
+
     def release_held(self) -> None:
-        """A held sample goes out once the recorder caught up, left the graph or went silent."""
-        if not self.brake.holding:
-            return
-        present = self.count_publishers("/hopper/recorder/progress") > 0
-        if self.brake.release(self.sim.t, time.monotonic(), present):
+        """A held sample goes out once the recorder caught up or is gone."""
+        if self.brake.holding and self.brake.release(self.sim.t, not self.gone(self.recorder)):
             self.publish_sample()
 
     def reached_end(self) -> bool:
@@ -217,7 +235,8 @@ class Plant(Node):
         return False
 
     def lockstep_watchdog(self) -> None:
-        """Start once someone listens and answers; a missing command means a zero-torque step."""
+        """Start once someone listens and answers; then wait for each command for as long as the
+        controller and the estimator live, and run on with zero torque once one is gone."""
         if self.paused or self.finished:
             return
         if self.brake.holding:  # waiting for the recorder, not for a command
@@ -231,7 +250,7 @@ class Plant(Node):
         now = time.monotonic()
         if self.degraded:
             # nobody answers: run on with zero torque at about real time, so the hopper settles
-            # passively instead of crawling at one step per timeout
+            # passively instead of crawling at one step per check
             n = min(int((now - self.waiting_since) * self.pace / self.dt), 20)
             for _ in range(n):
                 self.step(0.0)
@@ -239,10 +258,14 @@ class Plant(Node):
                     return
                 self.publish_sample()
             return
-        if now - self.waiting_since > self.wait_wall:
+        if now - self.waiting_since < LOOK_AFTER:  # the answer is usually on its way
+            return
+        lost = [peer.name for peer in (self.controller, self.estimator) if self.gone(peer)]
+        if lost:
             self.counts["timeouts"] += 1
             self.degraded = True
-            self.get_logger().warning("no torque command in time: zero torque until commands "
+            self.get_logger().warning(f"{' and '.join(lost)} gone (left the graph or its "
+                                      "liveliness lease expired): zero torque until commands "
                                       "come back")
             self.step(0.0)
             if not self.reached_end():
@@ -298,7 +321,7 @@ class Plant(Node):
         bad = self.counts["rejected_nonfinite"] + self.counts["rejected_absurd"]
         values = {**self.gate.stats(), "recorder_holds": str(self.brake.holds),
                   "recorder_given_up": str(self.brake.abandoned), "sim_time": f"{self.sim.t:.6f}",
-                  "wall_time": f"{time.monotonic():.6f}",
+                  "monotonic_time": f"{time.monotonic():.6f}",
                   "finished": str(self.finished).lower()}
         status = DiagnosticStatus(
             level=DiagnosticStatus.WARN if bad or self.counts["timeouts"] else DiagnosticStatus.OK,

@@ -6,6 +6,7 @@ from hopper_msgs.msg import HopperState, LegSensors, TorqueCommand
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from graph_harness import Graph
+from hopper_sim.node_params import LEASE
 
 QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -91,15 +92,13 @@ def test_controller_killed_mid_stance_then_restarted(tmp_path):
         t_kill = _t(truth[-1])  # the sample the plant holds at
         wall_kill = time.monotonic()
         _pause(g, False)
-        # the plant waits its wall-clock timeout (0.5 s), then runs on with zero torque; the
-        # dead controller's last command says which sample it answered last
-        g.spin_until(lambda: False, timeout=0.8)
-        # (answers to samples are on the 1 ms grid; the controller's own zero-torque
-        # commands while it lacked input carry guessed stamps, which the plant refuses)
-        t_last = max(_t(c) for c in commands if c.header.stamp.nanosec % 1_000_000 == 0)
+        # the plant waits for the dead controller until its liveliness lease expires (the
+        # process is gone; its writers stay in the graph a while), then runs on at zero torque
+        assert g.spin_until(lambda: _t(sensors[-1]) > t_kill + 0.06, timeout=30)
+        degraded_after = time.monotonic() - wall_kill
+        assert degraded_after < LEASE + 2.0, degraded_after  # the lease, and the plant's look
+        t_last = max(_t(c) for c in commands)  # the last sample the controller answered
         assert t_last >= t_kill - 0.005, (t_last, t_kill)
-        assert g.spin_until(lambda: _t(sensors[-1]) > t_last + 0.06, timeout=30)
-        assert time.monotonic() - wall_kill < 30  # nothing hangs
         before = _apexes(truth, t_kill - 1.0, t_kill)
         assert before, (t_kill, _t(truth[0]))
         # restart at once: the hopper sinks while a new Python node starts and is discovered
@@ -124,18 +123,21 @@ def test_estimator_killed_and_restarted(tmp_path):
     g = Graph(tmp_path)
     try:
         truth = g.collect(HopperState, "/hopper/sim/truth", QOS)
+        sensors = g.collect(LegSensors, "/hopper/sensors", QOS)
         commands = g.collect(TorqueCommand, "/hopper/torque_command", QOS)
         cfg, procs = _start_graph(g)
         assert g.spin_until(lambda: truth and truth[-1].hop >= 3, timeout=120)
         g.kill(procs["estimator"])
+        wall_kill = time.monotonic()
         n_cmd = len(commands)
         t_kill = _t(truth[-1])
-        # the controller sees no state and commands zero torque
-        assert g.spin_until(lambda: sum(c.torque == 0.0 for c in commands[n_cmd:]) >= 10,
-                            timeout=30)
-        g.spin_until(lambda: False, timeout=0.3)
-        assert all(c.torque == 0.0 for c in commands[-10:])  # and it stays at zero
-        assert g.spin_until(lambda: _t(truth[-1]) > t_kill + 0.3, timeout=60)
+        # the controller has no state to answer; the plant waits for the estimator until its
+        # liveliness lease expires, then runs on with zero torque
+        assert g.spin_until(lambda: _t(sensors[-1]) > t_kill + 0.3, timeout=30)
+        assert time.monotonic() - wall_kill < LEASE + 2.0
+        t_cmd = max(_t(c) for c in commands)  # the last sample answered
+        assert len(commands) - n_cmd <= 5 and t_cmd <= t_kill + 0.01
+        assert all(m.motor_torque == 0.0 for m in sensors if _t(m) > t_cmd + 0.0015)
         g.start("hopper_control", "estimator", "--params-file", cfg)
         t_restart = _t(truth[-1])
         assert g.spin_until(lambda: _t(truth[-1]) > t_restart + 10.0, timeout=180)

@@ -115,6 +115,7 @@ class Plant(Node):
         self.sim.set_input(0.0)
         self.sensors.reset()
         self.cmd, self.cmd_t = 0.0, -math.inf
+        self.pending: float | None = None  # lockstep: the answer that came while paused
         self.started = False
         self.degraded = False
         self.finished = False
@@ -186,9 +187,16 @@ class Plant(Node):
         if stamp != now:
             self.counts["stale_stamp"] += 1
             return
-        if self.paused or self.degraded or self.finished:
+        if self.degraded or self.finished:
             return
-        self.step(torque if ok else 0.0)
+        if self.paused:  # the answer is kept: it advances the plant once unpaused
+            self.pending = torque if ok else 0.0
+            return
+        self.answer(torque if ok else 0.0)
+
+    def answer(self, torque: float) -> None:
+        """Lockstep: the command for the current sample arrived; step and publish the next."""
+        self.step(torque)
         if not self.reached_end() and not self.brake.hold(self.sim.t):
             self.publish_sample()
 
@@ -311,8 +319,9 @@ class Plant(Node):
         self.paused = bool(req.data)
         if not self.paused:
             self.waiting_since = time.monotonic()
-            if self.started and self.mode == "lockstep" and not self.brake.holding:
-                self.publish_sample()
+            if self.pending is not None:  # answered while paused (else the answer is coming)
+                torque, self.pending = self.pending, None
+                self.answer(torque)
         res.success, res.message = True, "paused" if self.paused else "running"
         return res
 

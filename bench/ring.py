@@ -1,6 +1,6 @@
 """Transport baseline: a ring of N rclpy processes passing std_msgs/Float64 (RELIABLE, depth 10).
 
-Each member is served by the same loop as the hopper's nodes (``node_params._spin_hot``: one
+Each member is served by the same loop as the hopper's nodes (``graph_loop.HotLoop``: one
 reused wait set instead of ``spin_once`` per message), so the ratio of the graph to this ring is
 the cost of the hopper's own work and messages, not of the executor.
 
@@ -43,7 +43,7 @@ def member(i: int, n: int, seconds: float, cpus: str = "") -> None:
 
     from rclpy.executors import SingleThreadedExecutor
 
-    from hopper_sim.node_params import _spin_hot
+    from hopper_sim.graph_loop import HotLoop
 
     node.hot_subscriptions = [node.create_subscription(Float64, f"/ring/m{i}", on_msg, qos)]
     stop: list[int] = []
@@ -56,7 +56,7 @@ def member(i: int, n: int, seconds: float, cpus: str = "") -> None:
         time.sleep(0.5)
         pub.publish(Float64(data=1.0))
     t_end = time.monotonic()
-    _spin_hot(node, executor, stop)
+    HotLoop([node], executor).run(stop)
     if i == 0:
         t_end = time.monotonic()
         print(f"{laps[0] / (t_end - (start[0] or t_end) + 1e-9):.0f}")

@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from graph_harness import Graph, unique_domain
 
 DURATION, SEED = 8.0, 3
@@ -35,9 +37,10 @@ def _busy_loops(n: int) -> list[subprocess.Popen]:
     return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
 
 
-def _record(tmp: Path, name: str, disturb: bool) -> Path:
+def _record(tmp: Path, name: str, disturb: bool = False, compose: bool = False) -> Path:
     """``./hopper run --duration 8 --seed 3 --record``; with ``disturb``: two busy loops per
-    core beside it, the controller stopped for 2 s in a stance, the estimator for 1 s later."""
+    core beside it, the controller stopped for 2 s in a stance, the estimator for 1 s later;
+    with ``compose``: ``--compose``."""
     from hopper_msgs.msg import PhaseEvent
 
     bag = tmp / name
@@ -46,7 +49,8 @@ def _record(tmp: Path, name: str, disturb: bool) -> Path:
     loads = _busy_loops(2 * os.cpu_count()) if disturb else []
     run = subprocess.Popen([sys.executable, "-m", "hopper_bringup.cli", "run", "--duration",
                             str(DURATION), "--seed", str(SEED), "--record", str(bag),
-                            "--domain", str(domain)], env=env, stdout=subprocess.PIPE,
+                            "--domain", str(domain), *(["--compose"] if compose else [])],
+                           env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
     g = Graph(tmp, domain=domain)
     try:
@@ -88,16 +92,29 @@ def _streams(bag: Path) -> dict[str, list[tuple]]:
     return out
 
 
-def test_a_lockstep_run_is_identical_under_load_and_with_nodes_stopped(tmp_path):
-    quiet = _streams(_record(tmp_path, "quiet", disturb=False))
-    busy = _streams(_record(tmp_path, "busy", disturb=True))
+@pytest.fixture(scope="module")
+def quiet(tmp_path_factory):
+    """The reference: separate processes on a quiet machine."""
+    streams = _streams(_record(tmp_path_factory.mktemp("lockstep"), "quiet"))
     n = int(round(DURATION * 1000))
-    for topic, rows in quiet.items():
-        # one message per sample from the drop to the end, each answered
+    for topic, rows in streams.items():  # one message per sample from the drop to the end
         assert n - 2 <= len(rows) <= n, (topic, len(rows))
-        assert len(busy[topic]) == len(rows), (topic, len(busy[topic]), len(rows))
-        first = next(i for i, (a, b) in enumerate(zip(rows, busy[topic])) if a != b) \
-            if rows != busy[topic] else None
-        assert first is None, (topic, first, rows[first], busy[topic][first])
     # the run hopped: the torque commands include the stance push
-    assert max(r[3] for r in quiet["/hopper/torque_command"]) > 1.0
+    assert max(r[3] for r in streams["/hopper/torque_command"]) > 1.0
+    return streams
+
+
+def _assert_same(a: dict, b: dict) -> None:
+    for topic, rows in a.items():
+        assert len(b[topic]) == len(rows), (topic, len(b[topic]), len(rows))
+        first = next(i for i, (x, y) in enumerate(zip(rows, b[topic])) if x != y) \
+            if rows != b[topic] else None
+        assert first is None, (topic, first, rows[first], b[topic][first])
+
+
+def test_a_lockstep_run_is_identical_under_load_and_with_nodes_stopped(quiet, tmp_path):
+    _assert_same(quiet, _streams(_record(tmp_path, "busy", disturb=True)))
+
+
+def test_a_composed_run_gives_the_streams_of_separate_processes(quiet, tmp_path):
+    _assert_same(quiet, _streams(_record(tmp_path, "composed", compose=True)))

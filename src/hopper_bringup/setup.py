@@ -17,5 +17,6 @@ setup(
     zip_safe=True,
     description="Launcher, configuration and tools of the hopper",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["hopper = hopper_bringup.cli:main"]},
+    entry_points={"console_scripts": ["hopper = hopper_bringup.cli:main",
+                                      "graph = hopper_bringup.graph:main"]},
 )

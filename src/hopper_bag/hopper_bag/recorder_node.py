@@ -39,8 +39,8 @@ def _msg_class(type_name: str):  # noqa: ANN202
 
 
 class Recorder(Node):
-    def __init__(self) -> None:
-        super().__init__("recorder")
+    def __init__(self, **options) -> None:  # noqa: ANN003 - rclpy Node options
+        super().__init__("recorder", **options)
         out = self.declare_parameter("output", "").value
         topics = self.declare_parameter("topics", [t for t, _ in DEFAULT_TOPICS]).value
         known = dict(DEFAULT_TOPICS)

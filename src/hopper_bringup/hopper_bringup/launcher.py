@@ -118,14 +118,19 @@ def write_overrides(directory: Path, overrides: dict[str, dict]) -> Path:
 
 def node_commands(params_file: Path, controller: str, seed: int, workdir: Path,
                   record: str | Path | None = None, duration: float = 0.0,
-                  plant: str = "sim", port: str | None = None,
-                  arm: bool = False, cpus: str = "auto") -> list[tuple[str, list[str]]]:
+                  plant: str = "sim", port: str | None = None, arm: bool = False,
+                  cpus: str = "auto", compose: bool = False) -> list[tuple[str, list[str]]]:
     """The processes of the graph as ``ros2 run`` would start them: the configuration file,
-    then a file with the command line's overrides (written into ``workdir``)."""
+    then a file with the command line's overrides (written into ``workdir``). With ``compose``
+    one process, ``ros2 run hopper_bringup graph``, holds every node."""
     specs = node_specs(params_file, controller, seed, record, duration, plant, port, arm, cpus)
     extra = write_overrides(workdir, {s["name"]: s["parameters"][1] for s in specs})
-    return [(s["name"], [str(executable(s["package"], s["executable"])), "--ros-args",
-                         "--params-file", str(params_file), "--params-file", str(extra)])
+    files = ["--ros-args", "--params-file", str(params_file), "--params-file", str(extra)]
+    if compose:
+        names = ",".join(s["name"] for s in specs)
+        return [("graph", [str(executable("hopper_bringup", "graph")), "--nodes", names,
+                           *files])]
+    return [(s["name"], [str(executable(s["package"], s["executable"])), *files])
             for s in specs]
 
 
@@ -164,13 +169,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"hopper run: error: --record {record} exists; give a new directory",
               file=sys.stderr)
         return 2
+    if args.compose and args.plant != "sim":
+        print("hopper run: error: --compose runs the simulator's graph; the hardware driver "
+              "runs in a process of its own", file=sys.stderr)
+        return 2
     if args.plant == "hardware" and not args.port:
         print("hopper run: error: --plant hardware needs --port (the controller's serial port, "
               "or the path ./hopper emulate printed)", file=sys.stderr)
         return 2
     for name, cmd in node_commands(cfg, args.controller, args.seed, logdir, record,
                                    args.duration if args.plant == "sim" else 0.0, args.plant,
-                                   args.port, args.arm, args.cpus):
+                                   args.port, args.arm, args.cpus, args.compose):
         log = open(logdir / f"{name}.log", "wb")
         procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                        start_new_session=True)
@@ -179,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
     arming = "armed on the first command" if args.arm else "disarmed: call /driver/arm"
     what = "simulated" if args.plant == "sim" else f"wall clock, port {args.port}, {arming}"
     where = f", control chain on CPU {chain_cpus}" if chain_cpus else ""
+    where += ", composed in one process" if args.compose else ""
     print(f"hopper run: plant {args.plant}, controller {args.controller}, {args.duration} s "
           f"({what}), domain {args.domain}{where}, config {cfg} (logs: {logdir})", flush=True)
     try:
@@ -326,4 +336,8 @@ def add_subcommands(sub) -> None:  # noqa: ANN001
                    "plant, estimator and controller on the last CPU, the launcher on the "
                    "others; realtime, hardware or recording: the kernel's), none (the kernel's; "
                    "a 'cpus' in the YAML applies), or a CPU list for the control chain, e.g. 1")
+    r.add_argument("--compose", action="store_true",
+                   help="the simulator's nodes (and the recorder) in one process on one loop "
+                   "(ros2 run hopper_bringup graph): a lockstep run several times faster, the "
+                   "same streams; separate processes (the default) isolate the nodes")
     r.set_defaults(func=run)

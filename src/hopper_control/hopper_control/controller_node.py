@@ -13,6 +13,7 @@ from std_msgs.msg import Header
 
 from hopper_control.cycle import CycleTracker, EventKind, HopLedger
 from hopper_control.laws import LawConfig, TorqueController
+from hopper_sim.graph_loop import HotPublisher
 from hopper_sim.model import Phase, State
 from hopper_sim.node_params import (ParameterError, declare, declare_lease, declare_model, fail,
                                     live_qos_policies, spin, stream_qos)
@@ -23,8 +24,8 @@ TUNABLE = ("taubar", "kp", "kd", "target_apex", "height_gain", "raibert_step")
 
 
 class Controller(Node):
-    def __init__(self) -> None:
-        super().__init__("controller")
+    def __init__(self, **options) -> None:  # noqa: ANN003 - rclpy Node options
+        super().__init__("controller", **options)
         try:
             self.params = declare_model(self)
             d = LawConfig()
@@ -38,8 +39,8 @@ class Controller(Node):
         except (ParameterError, ValueError) as exc:
             fail(self, exc)
         self.add_on_set_parameters_callback(self.on_set)
-        self.pub_cmd = self.create_publisher(TorqueCommand, "/hopper/torque_command",
-                                             stream_qos(lease))
+        self.pub_cmd = HotPublisher(self.create_publisher(TorqueCommand, "/hopper/torque_command",
+                                                          stream_qos(lease)))
         # latched history: a late joiner (launcher, recorder) still gets every hop; its
         # liveliness lease tells a lockstep plant that this process lives (hopper_sim.peers)
         self.pub_hop = self.create_publisher(HopSummary, "/hopper/hop_summary", QoSProfile(
@@ -116,7 +117,7 @@ class Controller(Node):
             cmd.header.frame_id = FRAME_ID
             # best guess of the plant's time: last sample stamp plus the wall time since
             cmd.header.stamp = to_stamp(self.t_last + waited)
-            self.pub_cmd.publish(cmd)
+            self.pub_cmd.publisher.publish(cmd)
             self.get_logger().warning("no state: zero torque", throttle_duration_sec=2.0)
 
 

@@ -9,6 +9,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
 from hopper_control.estimator import EstimatorConfig, PhaseEstimator
+from hopper_sim.graph_loop import HotPublisher
 from hopper_sim.node_params import (ParameterError, declare, declare_lease, declare_model, fail,
                                     spin, stream_qos)
 from hopper_sim.ros_convert import SENSORS, STATE
@@ -17,8 +18,8 @@ QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class Estimator(Node):
-    def __init__(self) -> None:
-        super().__init__("estimator")
+    def __init__(self, **options) -> None:  # noqa: ANN003 - rclpy Node options
+        super().__init__("estimator", **options)
         try:
             params = declare_model(self)
             cfg = EstimatorConfig(
@@ -29,7 +30,8 @@ class Estimator(Node):
             fail(self, exc)
         self.core = PhaseEstimator(params, cfg)
         # both offer liveliness: a lockstep plant watches this process through /hopper/events
-        self.pub_state = self.create_publisher(HopperState, "/hopper/state", stream_qos(lease))
+        self.pub_state = HotPublisher(self.create_publisher(HopperState, "/hopper/state",
+                                                            stream_qos(lease)))
         self.pub_event = self.create_publisher(PhaseEvent, "/hopper/events", stream_qos(lease))
         # the sensor stream is the hot path: served outside the executor (node_params.spin),
         # and taken and sent as CDR bytes (hopper_sim.wire)

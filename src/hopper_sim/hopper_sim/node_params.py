@@ -108,8 +108,10 @@ def pin_process(cpus: set[int]) -> None:
             pass
 
 
-def apply_cpus(node) -> None:  # noqa: ANN001
-    """The ``cpus`` parameter every hopper node has: pin the node's process to those CPUs.
+def apply_cpus(node, pin: bool = True) -> bool:  # noqa: ANN001
+    """The ``cpus`` parameter every hopper node has: pin the node's process to those CPUs
+    (with ``pin``; composed nodes share one process, pinned by the first that sets it).
+    Returns whether it pinned.
 
     Lockstep is a chain of wake-ups (plant -> estimator -> controller -> plant), and on this
     2-core machine a wake-up across cores costs far more than one on the same core: with the
@@ -121,20 +123,29 @@ def apply_cpus(node) -> None:  # noqa: ANN001
                                   "('1', '0,2', '0-3'; '' = no pinning)"))
     except ParameterError as exc:
         fail(node, exc)
-    if cpus is not None:
-        pin_process(cpus)
-        node.get_logger().info(f"pinned to CPU {cpu_text(cpus)}")
+    if cpus is None or not pin:
+        return False
+    pin_process(cpus)
+    node.get_logger().info(f"pinned to CPU {cpu_text(cpus)}")
+    return True
 
 
 def spin(factory, args: list[str] | None = None) -> None:  # noqa: ANN001
-    """Jazzy's node main, with a graceful stop: SIGINT and SIGTERM only set a flag, the callback
-    that runs finishes (a plant step is never cut in half, a KeyboardInterrupt never lands in
-    compiled code), then the node is cleaned up and the process exits 0.
+    """Jazzy's node main for one node: :func:`spin_nodes` with ``[factory]``."""
+    spin_nodes([factory], args)
 
-    ``factory()`` builds the node; its ``cpus`` parameter then pins the process
-    (:func:`apply_cpus`). ``on_exit()``, if the node has it, runs before the node is destroyed
-    (the recorder finishes its bag there). A node that lists subscriptions in
-    ``hot_subscriptions`` has them served by :func:`_spin_hot`."""
+
+def spin_nodes(factories: list, args: list[str] | None = None) -> None:
+    """Build the nodes (one process, one context) and serve them on one loop until SIGINT or
+    SIGTERM, which only set a flag: the callback that runs finishes (a plant step is never cut
+    in half, a KeyboardInterrupt never lands in compiled code), then the nodes are cleaned up
+    and the process exits 0.
+
+    Each ``factory()`` builds a node; the first ``cpus`` parameter that is set pins the process
+    (:func:`apply_cpus`). ``on_exit()``, if a node has it, runs before the nodes are destroyed,
+    in the order of ``factories`` (the recorder, last, finishes its bag there). Nodes that list
+    ``hot_subscriptions`` are served by :class:`hopper_sim.graph_loop.HotLoop`, which also
+    delivers the hot path's bytes between composed nodes in the process."""
     import signal
     import time
 
@@ -142,99 +153,37 @@ def spin(factory, args: list[str] | None = None) -> None:  # noqa: ANN001
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    from hopper_sim.graph_loop import HotLoop, check_rclpy
+
     stop: list[int] = []
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
-    node = None
+    nodes: list = []
     try:
-        node = factory()
-        apply_cpus(node)
+        for factory in factories:
+            nodes.append(factory())
+        pinned = False
+        for node in nodes:
+            pinned = apply_cpus(node, pin=not pinned) or pinned
+        check_rclpy(nodes[0].get_logger())
         executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if getattr(node, "hot_subscriptions", None):
-            _spin_hot(node, executor, stop)
+        for node in nodes:
+            executor.add_node(node)
+        if any(getattr(node, "hot_subscriptions", None) for node in nodes):
+            HotLoop(nodes, executor).run(stop)
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except ExternalShutdownException:
         pass
     finally:
-        if node is not None:
+        for node in nodes:
             getattr(node, "on_exit", lambda: None)()
+        if nodes:
             time.sleep(0.2)  # let the reliable writers deliver what they last sent
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
-
-
-SERVICE_PERIOD = 0.5  # s: waitables (QoS events) are served at least this often
-
-
-def _spin_hot(node, executor, stop: list) -> None:  # noqa: ANN001
-    """Serve the hot path without the executor's per-call cost.
-
-    rclpy's ``SingleThreadedExecutor.spin_once`` rebuilds its wait set and runs a generator and a
-    task for every message (measured here: a three-process ring at 600-700 laps/s through it,
-    1,300-3,300 laps/s with one reused wait set). This loop keeps one wait set holding the
-    node's subscriptions, timers, services and clients; messages of the hot subscriptions are
-    taken and handed to their callbacks directly, in arrival order, and so are due timers
-    (plain functions here). A ready service (parameter requests, reset, pause), client or other
-    topic goes to ``executor.spin_once(0)``, and so, every ``SERVICE_PERIOD``, do the waitables
-    (QoS events). ``spin_once`` costs about 0.4 ms here; called every 20 ms, as it was before
-    session 5, it stalled each node's hot path 50 times a second. Entities are taken as they
-    are after ``factory()``: a node using this creates none later."""
-    import time
-    from contextlib import ExitStack
-
-    import rclpy
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-    hot = list(node.hot_subscriptions)
-    hot_ptr = {}
-    subs = list(node.subscriptions)
-    timers = list(node.timers)
-    services = list(node.services)
-    clients = list(node.clients)
-    ctx = node.context
-    with ExitStack() as stack:
-        for ent in [*subs, *timers, *services, *clients]:
-            stack.enter_context(ent.handle)
-        stack.enter_context(ctx.handle)
-        for s in hot:
-            hot_ptr[s.handle.pointer] = s
-        timer_ptr = {t.handle.pointer: t for t in timers}
-        ws = _rclpy.WaitSet(len(subs), 0, len(timers), len(clients), len(services), 0,
-                            ctx.handle)
-        last_service = time.monotonic()
-        while not stop and rclpy.ok():
-            ws.clear_entities()
-            for s in subs:
-                ws.add_subscription(s.handle)
-            for t in timers:
-                ws.add_timer(t.handle)
-            for c in clients:
-                ws.add_client(c.handle)
-            for v in services:
-                ws.add_service(v.handle)
-            ws.wait(20_000_000)  # ns
-            ready = ws.get_ready_entities("subscription")
-            other = len(ready) > 0 and any(p not in hot_ptr for p in ready)
-            for ptr in ready:
-                sub = hot_ptr.get(ptr)
-                while sub is not None:
-                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                    if taken is None:
-                        break
-                    sub.callback(taken[0])
-            for ptr in ws.get_ready_entities("timer"):
-                tmr = timer_ptr[ptr]
-                tmr.handle.call_timer()
-                tmr.callback()
-            other = (other or len(ws.get_ready_entities("service")) > 0
-                     or len(ws.get_ready_entities("client")) > 0)
-            now = time.monotonic()
-            if other or now - last_service > SERVICE_PERIOD:
-                executor.spin_once(timeout_sec=0.0)
-                last_service = now
 
 
 def fail(node, exc: Exception) -> None:  # noqa: ANN001
@@ -243,5 +192,6 @@ def fail(node, exc: Exception) -> None:  # noqa: ANN001
 
 
 __all__ = ["apply_cpus", "cpu_text", "declare", "declare_lease", "declare_model", "fail",
-           "live_qos_policies", "parse_cpus", "pin_process", "spin", "stream_qos", "watch_qos",
+           "live_qos_policies", "parse_cpus", "pin_process", "spin", "spin_nodes", "stream_qos",
+           "watch_qos",
            "LEASE", "ParameterError", "STREAM_QOS"]

@@ -19,6 +19,7 @@ from std_srvs.srv import SetBool, Trigger
 from hopper_sim import ros_convert as rc
 from hopper_sim.command_gate import CommandGate
 from hopper_sim.hybrid import HybridSimulator
+from hopper_sim.graph_loop import HotPublisher
 from hopper_sim.model import ModelError, State
 from hopper_sim.peers import Peer
 from hopper_sim.node_params import (STREAM_QOS, ParameterError, declare, declare_lease,
@@ -34,8 +35,8 @@ LOOK_AFTER = 0.01  # s of wall time waiting for a command before the plant looks
 
 
 class Plant(Node):
-    def __init__(self) -> None:
-        super().__init__("plant")
+    def __init__(self, **options) -> None:  # noqa: ANN003 - rclpy Node options
+        super().__init__("plant", **options)
         try:
             self.params = declare_model(self)
             self.rate = declare(self, "control_rate", 1000.0, "sensor rate [Hz]", 10.0, 10000.0)
@@ -71,7 +72,8 @@ class Plant(Node):
         self.rt_origin: float | None = None
         self.paused = False
         self.finished = False  # run_until reached: the plant holds still
-        self.pub_sensors = self.create_publisher(LegSensors, "/hopper/sensors", STREAM_QOS)
+        self.pub_sensors = HotPublisher(self.create_publisher(LegSensors, "/hopper/sensors",
+                                                             STREAM_QOS))
         self.pub_truth = self.create_publisher(HopperState, "/hopper/sim/truth", STREAM_QOS)
         self.pub_joints = self.create_publisher(JointState, "/joint_states", STREAM_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", STREAM_QOS)

@@ -1,0 +1,60 @@
+"""The composed graph (``ros2 run hopper_bringup graph``): the same nodes in one process."""
+
+from diagnostic_msgs.msg import DiagnosticArray
+from hopper_msgs.msg import HopperState, LegSensors, TorqueCommand
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _stamp(m) -> int:  # noqa: ANN001
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+
+def test_composed_nodes_are_the_graphs_nodes_and_outside_listeners_see_every_sample(graph):
+    from hopper_bringup.cli import default_config
+
+    g = graph
+    # listeners outside the process: the hot path's bytes then go to DDS too, and each
+    # composed subscriber must drop the DDS copy of what it already had in the process
+    sensors = g.collect(LegSensors, "/hopper/sensors", QOS)
+    states = g.collect(HopperState, "/hopper/state", QOS)
+    commands = g.collect(TorqueCommand, "/hopper/torque_command", QOS)
+    diags = g.collect(DiagnosticArray, "/diagnostics")
+    proc = g.start("hopper_bringup", "graph", "--params-file", str(default_config()),
+                   "-p", "run_until:=3.0")
+    node = g.rcl()
+    assert g.spin_until(lambda: {"plant", "estimator", "controller"}
+                        <= set(node.get_node_names()), timeout=30)
+
+    def plant() -> dict:
+        return {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}
+
+    assert g.spin_until(lambda: plant().get("finished") == "true", timeout=120), proc.stderr()
+    # every step answered once: a composed subscriber that also took the DDS copy of a sample
+    # it had in the process would answer it twice, and the plant would count a stale command
+    assert plant()["steps"] == "3000" and plant()["stale_stamp"] == "0", plant()
+    g.spin_until(lambda: commands and _stamp(commands[-1]) == 2_999_000_000, timeout=10)
+    for stream in (sensors, states, commands):
+        # this process cannot keep up with the composed graph and loses samples (a reliable
+        # writer's history is 1 s); what it gets comes once each, in order, up to the end
+        stamps = [_stamp(m) for m in stream]
+        assert len(stamps) > 500 and stamps[-1] == 2_999_000_000, (len(stamps), stamps[-1:])
+        assert all(b > a for a, b in zip(stamps, stamps[1:]))
+    assert max(c.torque for c in commands) > 1.0  # it hops: the stance push
+    # the graph sees the nodes' own endpoints, as with separate processes
+    subs = {i.node_name for i in node.get_subscriptions_info_by_topic("/hopper/sensors")}
+    assert "estimator" in subs
+    assert g.stop(proc) == 0, proc.stderr()
+
+
+def test_an_unknown_composed_node_is_refused(graph):
+    import subprocess
+
+    from graph_harness import executable
+
+    out = subprocess.run([str(executable("hopper_bringup", "graph")), "--nodes",
+                          "plant,driver"], env=graph.env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 2
+    assert "unknown node 'driver'; allowed: plant, estimator, controller, recorder" in out.stderr

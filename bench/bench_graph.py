@@ -1,10 +1,12 @@
 """Graph benchmarks (run: ./hopper bench, or python bench/bench_graph.py [lockstep_s] [rt_s]).
 
-1. Lockstep: steps per second of the full graph (plant, estimator, controller as separate
-   processes), divided by the raw two-process std_msgs/Float64 ping-pong rate of the same
-   transport measured in the same run (and, for context, a three-process ring). Both with
-   the processes where the kernel puts them and placed as ``./hopper run`` places a lockstep
-   graph (``--cpus auto``: the control chain on one CPU), the ping-pong then on that CPU too.
+1. Lockstep: steps per second of the full graph (plant, estimator, controller) as separate
+   processes and composed in one (``ros2 run hopper_bringup graph``), against the raw
+   two-process std_msgs/Float64 ping-pong and the three-process ring of the same transport,
+   measured in the same round. Targets: the separate processes at least 0.75 of the ring, the
+   composed graph at least 3x the separate processes and 2x real time. Both with the
+   processes where the kernel puts them and placed as ``./hopper run`` places a lockstep graph
+   (``--cpus auto``: the control chain on one CPU), the rings then on that CPU too.
 2. Realtime at 1 kHz, in both placements (``./hopper run`` leaves a realtime graph to the
    kernel): deadline misses and the latency from a sensor sample to the command that answers
    it, both measured in the plant.
@@ -26,25 +28,31 @@ from graph_harness import Graph, unique_domain  # noqa: E402
 from ring import ring_rate  # noqa: E402
 
 
-def _graph(plant_overrides: dict, cpus: str = ""):
+def _graph(plant_overrides: dict, cpus: str = "", composed: bool = False, rt: int = 0):
     from hopper_bringup.cli import default_config
     from hopper_bringup.launcher import write_overrides
 
     cfg = str(default_config())
     g = Graph(Path(tempfile.mkdtemp(prefix="hopper-bench-")))
     pin = {"cpus": cpus} if cpus else {}
+    if rt:
+        pin["rt_priority"] = rt
     extra = str(write_overrides(g.tmp, {"plant": {**plant_overrides, **pin}, "estimator": pin,
                                         "controller": pin}))
+    if composed:
+        g.start("hopper_bringup", "graph", "--params-file", cfg, "--params-file", extra)
+        return g
     g.start("hopper_sim", "plant", "--params-file", cfg, "--params-file", extra)
     g.start("hopper_control", "estimator", "--params-file", cfg, "--params-file", extra)
     g.start("hopper_control", "controller", "--params-file", cfg, "--params-file", extra)
     return g
 
 
-def lockstep(seconds: float, cpus: str = "") -> float:
+def lockstep(seconds: float, cpus: str = "", composed: bool = False) -> float:
+    """Steps per second of a lockstep graph, from the plant's sim_time on /diagnostics."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    g = _graph({}, cpus)
+    g = _graph({}, cpus, composed)
     try:
         diags = g.collect(DiagnosticArray, "/diagnostics")
 
@@ -61,12 +69,12 @@ def lockstep(seconds: float, cpus: str = "") -> float:
         g.close()
 
 
-def realtime(seconds: float, cpus: str = "") -> dict[str, str]:
+def realtime(seconds: float, cpus: str = "", rt: int = 0) -> dict[str, str]:
     """Measured inside the plant (its /diagnostics): periods it took late, and the latency from
     publishing a sample to receiving the command stamped with it."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    g = _graph({"timing_mode": "realtime"}, cpus)
+    g = _graph({"timing_mode": "realtime"}, cpus, rt=rt)
     try:
         diags = g.collect(DiagnosticArray, "/diagnostics")
 
@@ -81,10 +89,24 @@ def realtime(seconds: float, cpus: str = "") -> dict[str, str]:
         end = vals()
         end["late_ticks_run"] = str(int(end["late_ticks"]) - int(start["late_ticks"]))
         end["steps_run"] = str(int(end["steps"]) - int(start["steps"]))
-        end["wall_run"] = f"{float(end['wall_time']) - float(start['wall_time']):.2f}"
+        end["wall_run"] = (f"{float(end['monotonic_time']) - float(start['monotonic_time']):.2f}")
         return end
     finally:
         g.close()
+
+
+def _target(value: float, target: float) -> str:
+    """'(target >= 3: met)' or '(target >= 3: missed by 12 %)'."""
+    if value >= target:
+        return f"(target >= {target:g}: met)"
+    return f"(target >= {target:g}: missed by {100 * (1 - value / target):.0f} %)"
+
+
+def _under(value: float, limit: float, unit: str) -> str:
+    """'(target < 0.5 %: met)' or '(target < 0.5 %: missed, 2.4x the limit)'."""
+    if value < limit:
+        return f"(target < {limit:g} {unit}: met)"
+    return f"(target < {limit:g} {unit}: missed, {value / limit:.1f}x the limit)"
 
 
 def main() -> None:
@@ -104,28 +126,40 @@ def main() -> None:
             ping = ring_rate(2, 4.0, unique_domain(), cpus)
             ring3 = ring_rate(3, 4.0, unique_domain(), cpus)
             steps = lockstep(ls_seconds, cpus)
-            rows[label].append((ping, ring3, steps))
+            composed = lockstep(ls_seconds, cpus, composed=True)
+            rows[label].append((ping, ring3, steps, composed))
             print(f"round {r + 1}, {label}: ping-pong {ping:.0f} round trips/s, three-process "
-                  f"ring {ring3:.0f} laps/s, lockstep graph {steps:.0f} steps/s; ratios "
-                  f"{steps / ping:.2f}, {steps / ring3:.2f}", flush=True)
+                  f"ring {ring3:.0f} laps/s, lockstep graph {steps:.0f} steps/s (ratio to the "
+                  f"ring {steps / ring3:.2f}), composed {composed:.0f} steps/s "
+                  f"({composed / steps:.2f}x the separate processes)", flush=True)
     for label, _c in placements:
-        ping, ring3, steps = (float(np.median(c)) for c in zip(*rows[label]))
-        ratio_ping = float(np.median([s_ / p_ for p_, _r, s_ in rows[label]]))
-        ratio_ring = float(np.median([s_ / r_ for _p, r_, s_ in rows[label]]))
-        print(f"{label}: two-process ping-pong {ping:.0f} round trips/s; three-process ring "
-              f"{ring3:.0f} laps/s; lockstep graph {steps:.0f} steps/s = {steps / 1000:.2f}x "
-              f"real time at 1 kHz (target >= 1.5x); ratio to the ping-pong rate "
-              f"{ratio_ping:.2f}, to the three-process ring {ratio_ring:.2f} (medians of "
-              f"{rounds} rounds)")
+        ping, ring3, steps, composed = (float(np.median(c)) for c in zip(*rows[label]))
+        ratio_ping = float(np.median([s_ / p_ for p_, _r, s_, _c in rows[label]]))
+        ratio_ring = float(np.median([s_ / r_ for _p, r_, s_, _c in rows[label]]))
+        gain = float(np.median([c_ / s_ for _p, _r, s_, c_ in rows[label]]))
+        print(f"{label} (medians of {rounds} rounds): two-process ping-pong {ping:.0f} round "
+              f"trips/s; three-process ring {ring3:.0f} laps/s; lockstep graph, separate "
+              f"processes {steps:.0f} steps/s = {steps / 1000:.2f}x real time, ratio to the "
+              f"ping-pong {ratio_ping:.2f}, to the ring {ratio_ring:.2f} "
+              f"{_target(ratio_ring, 0.75)}; composed {composed:.0f} steps/s = "
+              f"{composed / 1000:.2f}x real time {_target(composed / 1000, 2.0)}, "
+              f"{gain:.2f}x the separate processes {_target(gain, 3.0)}")
     if rt_seconds <= 0:
         return
+    from hopper_bringup.launcher import RT_PRIORITY
+
     for label, cpus in placements:
-        rt = realtime(rt_seconds, cpus)
-        print(f"realtime 1 kHz, {label}: {rt['steps_run']} steps in {rt['wall_run']} s of wall "
-              f"time, {rt['late_ticks_run']} periods taken late (deadline misses), "
-              f"{rt['commands_later_than_period']} of {rt['commands_answered']} commands later "
-              f"than one period; sample -> command latency p50 {rt['latency_p50_ms']} ms, "
-              f"p99 {rt['latency_p99_ms']} ms (whole run incl. start-up)", flush=True)
+        for prio in (0, RT_PRIORITY):
+            rt = realtime(rt_seconds, cpus, prio)
+            late, steps = int(rt["late_ticks_run"]), int(rt["steps_run"])
+            sched = f"SCHED_FIFO {prio}" if prio else "normal scheduler"
+            print(f"realtime 1 kHz, {label}, {sched}: {steps} steps in {rt['wall_run']} s of "
+                  f"wall time, {late} periods taken late ({100 * late / max(steps, 1):.2f} %) "
+                  f"{_under(100 * late / max(steps, 1), 0.5, '%')}, "
+                  f"{rt['commands_later_than_period']} of {rt['commands_answered']} commands "
+                  f"later than one period; sample -> command latency p50 "
+                  f"{rt['latency_p50_ms']} ms, p99 {rt['latency_p99_ms']} ms (whole run incl. "
+                  "start-up)", flush=True)
 
 
 if __name__ == "__main__":

@@ -116,3 +116,54 @@ def test_run_refuses_a_bad_cpu_list_before_starting_anything():
     assert out.returncode == 2
     assert "--cpus = '0-99': allowed: CPUs of" in out.stderr
     assert "hopper run: plant" not in out.stdout  # nothing was started
+
+
+def _priorities(specs: list[dict]) -> dict[str, int | None]:
+    return {s["name"]: s["parameters"][1].get("rt_priority") for s in specs}
+
+
+def test_auto_gives_a_realtime_chain_sched_fifo_and_lockstep_none(tmp_path):
+    from hopper_bringup.cli import default_config
+    from hopper_bringup.launcher import RT_PRIORITY, realtime_priority
+
+    rt = tmp_path / "rt.yaml"
+    rt.write_text("plant:\n  ros__parameters:\n    timing_mode: realtime\n")
+    assert realtime_priority("auto", lockstep=False) == RT_PRIORITY > 0
+    assert realtime_priority("auto", lockstep=True) == 0 == realtime_priority("none", False)
+    assert _priorities(node_specs(rt, "paper", 1)) == {
+        "plant": RT_PRIORITY, "estimator": RT_PRIORITY, "controller": RT_PRIORITY}
+    hw = node_specs(default_config(), "paper", 1, plant="hardware", port="/dev/null")
+    assert _priorities(hw)["driver"] == RT_PRIORITY
+    assert set(_priorities(node_specs(default_config(), "paper", 1)).values()) == {None}
+    assert set(_priorities(node_specs(rt, "paper", 1, cpus="none")).values()) == {None}
+
+
+def _policies(pid: int) -> set[int]:
+    return {os.sched_getscheduler(int(tid)) for tid in os.listdir(f"/proc/{pid}/task")}
+
+
+def test_a_nodes_rt_priority_puts_all_its_threads_on_sched_fifo():
+    from hopper_bringup.cli import default_config
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except PermissionError:
+        pytest.skip("this machine refuses SCHED_FIFO (the node then says so and runs on)")
+    g = Graph(Path(tempfile.mkdtemp(prefix="hopper-rt-")))
+    try:
+        extra = write_overrides(g.tmp, {"estimator": {"rt_priority": 7}})
+        p = g.start("hopper_control", "estimator", "--params-file", str(default_config()),
+                    "--params-file", str(extra))
+        end = time.monotonic() + 30
+        while time.monotonic() < end and "SCHED_FIFO priority" not in p.stderr():
+            assert p.popen.poll() is None, p.stderr()
+            time.sleep(0.1)
+        assert "SCHED_FIFO priority 7" in p.stderr()
+        assert _policies(p.popen.pid) == {os.SCHED_FIFO}
+        bad = g.start("hopper_control", "controller", "--params-file", str(default_config()),
+                      "-p", "rt_priority:=100")
+        assert bad.popen.wait(timeout=60) == 2
+        assert "rt_priority = 100: allowed range is [0, 99]" in bad.stderr()
+    finally:
+        g.close()

@@ -14,6 +14,7 @@ from pathlib import Path
 NODES = [("hopper_sim", "plant"), ("hopper_control", "estimator"),
          ("hopper_control", "controller")]
 PLANTS = {"sim": ("hopper_sim", "plant"), "hardware": ("hopper_hw", "driver")}
+RT_PRIORITY = 10  # SCHED_FIFO priority of a realtime graph's control chain (--cpus auto)
 
 
 def placement(cpus: str = "auto", lockstep: bool = True,
@@ -48,6 +49,14 @@ def placement(cpus: str = "auto", lockstep: bool = True,
     return cpu_text(parse_cpus(cpus, "--cpus") or ()), ""
 
 
+def realtime_priority(cpus: str = "auto", lockstep: bool = True) -> int:
+    """``--cpus auto``: the SCHED_FIFO priority of a realtime graph's control chain (plant or
+    driver, estimator, controller; 0 for lockstep, where a chain that runs flat out must not
+    shut out the rest of the machine). At 1 kHz on this 2-core machine it took periods late
+    about half as often (0.20 % against 0.35-0.42 %, 30 s runs, bench/bench_graph.py)."""
+    return RT_PRIORITY if cpus == "auto" and not lockstep else 0
+
+
 def runs_lockstep(params_file: str | Path, plant: str = "sim") -> bool:
     """Whether this graph steps in lockstep: the simulator with its ``timing_mode`` (the
     plant's section of the YAML, else the wildcard one; default lockstep)."""
@@ -77,13 +86,17 @@ def node_specs(params_file: str | Path, controller: str, seed: int,
     node. ``./hopper run`` and ``launch/hopper.launch.py`` both build from this. With
     ``plant="hardware"`` the hardware driver takes the simulator's place; the estimator and the
     controller are the same nodes with the same parameters. ``cpus``: see :func:`placement`."""
-    chain_cpus, _other = placement(cpus, runs_lockstep(params_file, plant), bool(record))
+    lockstep = runs_lockstep(params_file, plant)
+    chain_cpus, _other = placement(cpus, lockstep, bool(record))
+    rt = realtime_priority(cpus, lockstep)
     specs = []
     if record:  # first, so that it listens before the plant takes its first step
         specs.append({"package": "hopper_bag", "executable": "recorder", "name": "recorder",
                       "parameters": [str(params_file), {"output": str(record)}]})
     for pkg, exe in [PLANTS[plant], *NODES[1:]]:
         overrides: dict = {"cpus": chain_cpus} if chain_cpus else {}
+        if rt:
+            overrides["rt_priority"] = rt
         if exe == "driver":
             overrides["arm_on_start"] = bool(arm)
             if port:
@@ -188,6 +201,8 @@ def run(args: argparse.Namespace) -> int:
     arming = "armed on the first command" if args.arm else "disarmed: call /driver/arm"
     what = "simulated" if args.plant == "sim" else f"wall clock, port {args.port}, {arming}"
     where = f", control chain on CPU {chain_cpus}" if chain_cpus else ""
+    rt = realtime_priority(args.cpus, runs_lockstep(cfg, args.plant))
+    where += f", control chain at SCHED_FIFO {rt}" if rt else ""
     where += ", composed in one process" if args.compose else ""
     print(f"hopper run: plant {args.plant}, controller {args.controller}, {args.duration} s "
           f"({what}), domain {args.domain}{where}, config {cfg} (logs: {logdir})", flush=True)

@@ -130,6 +130,31 @@ def apply_cpus(node, pin: bool = True) -> bool:  # noqa: ANN001
     return True
 
 
+def apply_rt_priority(node, apply: bool = True) -> bool:  # noqa: ANN001
+    """The ``rt_priority`` parameter every hopper node has: with 1-99, every thread of the
+    process runs SCHED_FIFO at that priority (threads started later inherit it), so that a
+    1 kHz realtime loop is not put behind the machine's other work. Refused (no permission,
+    no real-time scheduling): said in the log, and the node runs on as it is."""
+    prio = declare(node, "rt_priority", 0, "SCHED_FIFO priority of this node's process "
+                   "(1-99; 0 = the normal scheduler)")
+    if not 0 <= prio <= 99:
+        fail(node, ParameterError(f"rt_priority = {prio}: allowed range is [0, 99]"))
+    if prio == 0 or not apply:
+        return False
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            try:
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(prio))
+            except ProcessLookupError:  # the thread ended meanwhile
+                pass
+    except (PermissionError, OSError) as exc:
+        node.get_logger().warning(f"rt_priority = {prio}: SCHED_FIFO refused ({exc}); "
+                                  "running with the normal scheduler")
+        return False
+    node.get_logger().info(f"SCHED_FIFO priority {prio}")
+    return True
+
+
 def spin(factory, args: list[str] | None = None) -> None:  # noqa: ANN001
     """Jazzy's node main for one node: :func:`spin_nodes` with ``[factory]``."""
     spin_nodes([factory], args)
@@ -146,6 +171,7 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     in the order of ``factories`` (the recorder, last, finishes its bag there). Nodes that list
     ``hot_subscriptions`` are served by :class:`hopper_sim.graph_loop.HotLoop`, which also
     delivers the hot path's bytes between composed nodes in the process."""
+    import gc
     import signal
     import time
 
@@ -163,9 +189,14 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     try:
         for factory in factories:
             nodes.append(factory())
-        pinned = False
+        pinned = prioritised = False
         for node in nodes:
             pinned = apply_cpus(node, pin=not pinned) or pinned
+            prioritised = apply_rt_priority(node, apply=not prioritised) or prioritised
+        # what start-up built stays: the collector no longer walks it (a full collection of
+        # the interpreter's and rclpy's objects in the loop is a pause of milliseconds)
+        gc.collect()
+        gc.freeze()
         check_rclpy(nodes[0].get_logger())
         executor = SingleThreadedExecutor()
         for node in nodes:
@@ -191,7 +222,7 @@ def fail(node, exc: Exception) -> None:  # noqa: ANN001
     raise SystemExit(2) from exc
 
 
-__all__ = ["apply_cpus", "cpu_text", "declare", "declare_lease", "declare_model", "fail",
+__all__ = ["apply_cpus", "apply_rt_priority", "cpu_text", "declare", "declare_lease", "declare_model", "fail",
            "live_qos_policies", "parse_cpus", "pin_process", "spin", "spin_nodes", "stream_qos",
            "watch_qos",
            "LEASE", "ParameterError", "STREAM_QOS"]

@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 
 from hopper_sim.command_gate import CommandGate
@@ -27,5 +28,21 @@ def test_latency_pairs_commands_with_their_samples():
     gate.command_received(999_000_000, wall=1.0)  # answers no sample: not counted
     s = gate.stats()
     assert s["commands_answered"] == "100" and s["commands_later_than_period"] == "10"
-    assert float(s["latency_p50_ms"]) == pytest.approx(0.5)
-    assert float(s["latency_p99_ms"]) == pytest.approx(3.0)
+    # percentiles to the 10 us of the histogram's bins
+    assert float(s["latency_p50_ms"]) == pytest.approx(0.5, abs=0.0101)
+    assert float(s["latency_p99_ms"]) == pytest.approx(3.0, abs=0.0101)
+
+
+def test_latency_percentiles_of_a_long_run_and_answers_later_than_the_histogram():
+    gate = CommandGate(tau_hat=1.78, period=1e-3)
+    rng = np.random.default_rng(3)
+    lat = rng.exponential(0.6e-3, 50_000)
+    lat[:100] = 0.5  # half a second late: beyond the histogram's range, still counted
+    for k, v in enumerate(lat):
+        gate.sample_sent(k, wall=0.0)
+        gate.command_received(k, wall=float(v))
+    s = gate.stats()
+    assert s["commands_answered"] == "50000"
+    assert s["commands_later_than_period"] == str(int(np.sum(lat > 1e-3)))
+    assert float(s["latency_p50_ms"]) == pytest.approx(np.median(lat) * 1e3, abs=0.0101)
+    assert float(s["latency_p99_ms"]) == pytest.approx(np.quantile(lat, 0.99) * 1e3, abs=0.0101)

@@ -22,7 +22,7 @@ def test_composed_nodes_are_the_graphs_nodes_and_outside_listeners_see_every_sam
     commands = g.collect(TorqueCommand, "/hopper/torque_command", QOS)
     diags = g.collect(DiagnosticArray, "/diagnostics")
     proc = g.start("hopper_bringup", "graph", "--params-file", str(default_config()),
-                   "-p", "run_until:=3.0")
+                   "-p", "run_until:=3.0", "-p", "wait_for_subscribers:=2")  # this process too
     node = g.rcl()
     assert g.spin_until(lambda: {"plant", "estimator", "controller"}
                         <= set(node.get_node_names()), timeout=30)

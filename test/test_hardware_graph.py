@@ -276,12 +276,17 @@ def test_the_same_estimator_and_controller_for_both_plants(tmp_path):
     (sim, o_sim), (hw, o_hw) = runs["sim"], runs["hardware"]
     assert set(sim) == {"plant", "estimator", "controller"}
     assert set(hw) == {"driver", "estimator", "controller"}
-    def _unplaced(o: dict | None) -> dict:  # overrides but the CPU placement
-        return {k: v for k, v in ((o or {}).get("ros__parameters") or {}).items() if k != "cpus"}
+    def _unplaced(o: dict | None) -> dict:  # overrides but the CPU placement and priority
+        return {k: v for k, v in ((o or {}).get("ros__parameters") or {}).items()
+                if k not in ("cpus", "rt_priority")}
 
     for name in ("estimator", "controller"):
         assert sim[name][:-1] == hw[name][:-1]  # same executable, same configuration file
         assert _unplaced(o_sim.get(name)) == _unplaced(o_hw.get(name))  # and the same overrides
-    # --cpus auto pins the lockstep simulation's chain, and leaves a realtime driver's alone
-    assert o_hw["driver"]["ros__parameters"] == {"arm_on_start": True, "port": "/dev/ttyACM0"}
+    # --cpus auto pins the lockstep simulation's chain, and leaves a realtime driver's where
+    # the kernel puts it, at SCHED_FIFO
+    from hopper_bringup.launcher import RT_PRIORITY
+
+    assert o_hw["driver"]["ros__parameters"] == {"arm_on_start": True, "port": "/dev/ttyACM0",
+                                                 "rt_priority": RT_PRIORITY}
     assert all("cpus" not in (o_hw.get(n) or {}).get("ros__parameters", {}) for n in hw)

@@ -61,7 +61,7 @@ def test_launch_file_lists_the_launchers_nodes_and_parameters(monkeypatch, tmp_p
         monkeypatch.setitem(sys.modules, name, mod)
     items = _load_launch_file().generate_launch_description()
     assert set(args) == {"controller", "params", "seed", "duration", "plant", "port", "arm",
-                         "cpus"}
+                         "cpus", "compose"}
     assert args["controller"] == "paper" and args["duration"] == "0" and args["cpus"] == "auto"
     opaque = [i for i in items if hasattr(i, "function")][0]
     opaque.function(None)
@@ -70,7 +70,21 @@ def test_launch_file_lists_the_launchers_nodes_and_parameters(monkeypatch, tmp_p
     expected = node_specs(str(default_config()), "paper", 1)
     assert [(n["package"], n["executable"]) for n in recorded] == [
         (s["package"], s["executable"]) for s in expected]
-    assert [n["parameters"] for n in recorded] == [s["parameters"] for s in expected]
+    # every node gets the configuration, then the launch arguments as node-named sections
+    files = recorded[0]["parameters"]
+    assert all(n["parameters"] == files for n in recorded) and files[0] == str(default_config())
+    import yaml
+
+    sections = yaml.safe_load(Path(files[1]).read_text())
+    assert {k: v["ros__parameters"] for k, v in sections.items()} == {
+        s["name"]: s["parameters"][1] for s in expected if s["parameters"][1]}
+    # compose:=true: one process with the same files
+    recorded.clear()
+    args["compose"] = "true"
+    opaque.function(None)
+    assert len(recorded) == 1 and recorded[0]["executable"] == "graph"
+    assert recorded[0]["arguments"] == ["--nodes", "plant,estimator,controller"]
+    assert "name" not in recorded[0]  # a name would rename every composed node
     # and ./hopper run starts exactly these executables with these parameters
     import yaml
 
@@ -96,8 +110,25 @@ def test_launch_file_hardware_arguments_swap_the_plant_for_the_driver(monkeypatc
     assert [(n["package"], n["executable"]) for n in recorded] == [
         ("hopper_hw", "driver"), ("hopper_control", "estimator"),
         ("hopper_control", "controller")]
-    # realtime hardware: --cpus auto leaves the driver where the kernel puts it
-    assert recorded[0]["parameters"][1] == {"port": "/dev/ttyACM0", "arm_on_start": True}
+    # realtime hardware: --cpus auto leaves the driver where the kernel puts it, at SCHED_FIFO
+    import yaml
+
+    from hopper_bringup.launcher import RT_PRIORITY
+
+    driver = yaml.safe_load(Path(recorded[0]["parameters"][1]).read_text())["driver"]
+    assert driver["ros__parameters"] == {"port": "/dev/ttyACM0", "arm_on_start": True,
+                                         "rt_priority": RT_PRIORITY}
+
+
+def test_a_bad_controller_or_plant_is_refused_with_the_allowed_values():
+    import pytest
+
+    from hopper_bringup.cli import default_config
+
+    with pytest.raises(ValueError, match="controller = 'bogus': allowed: paper, raibert, height"):
+        node_specs(default_config(), "bogus", 1)
+    with pytest.raises(ValueError, match="plant = 'real': allowed: sim, hardware"):
+        node_specs(default_config(), "paper", 1, plant="real")
 
 
 def test_overrides_file_has_no_yaml_aliases(tmp_path):

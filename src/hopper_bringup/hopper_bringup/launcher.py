@@ -86,6 +86,12 @@ def node_specs(params_file: str | Path, controller: str, seed: int,
     node. ``./hopper run`` and ``launch/hopper.launch.py`` both build from this. With
     ``plant="hardware"`` the hardware driver takes the simulator's place; the estimator and the
     controller are the same nodes with the same parameters. ``cpus``: see :func:`placement`."""
+    from hopper_control.laws import LAWS
+
+    if controller not in LAWS:
+        raise ValueError(f"controller = {controller!r}: allowed: {', '.join(LAWS)}")
+    if plant not in PLANTS:
+        raise ValueError(f"plant = {plant!r}: allowed: {', '.join(PLANTS)}")
     lockstep = runs_lockstep(params_file, plant)
     chain_cpus, _other = placement(cpus, lockstep, bool(record))
     rt = realtime_priority(cpus, lockstep)

@@ -1,6 +1,7 @@
 """ROS 2 launch file for a full ROS install: the same graph as ``./hopper run``.
 
     ros2 launch hopper_bringup hopper.launch.py controller:=paper params:=my.yaml seed:=1
+    ros2 launch hopper_bringup hopper.launch.py compose:=true     # one process
 
 It is a thin mirror of the launcher: the node list and their arguments come from
 ``hopper_bringup.launcher.node_specs`` so the two cannot drift apart.
@@ -18,16 +19,32 @@ def generate_launch_description():  # noqa: ANN201 - launch API
     from hopper_bringup.cli import default_config
 
     def nodes(context):  # noqa: ANN001, ANN202
-        params = LaunchConfiguration("params").perform(context) or str(default_config())
-        specs = node_specs(params, LaunchConfiguration("controller").perform(context),
-                           int(LaunchConfiguration("seed").perform(context)),
-                           duration=float(LaunchConfiguration("duration").perform(context)),
-                           plant=LaunchConfiguration("plant").perform(context),
-                           port=LaunchConfiguration("port").perform(context) or None,
-                           arm=LaunchConfiguration("arm").perform(context) == "true",
-                           cpus=LaunchConfiguration("cpus").perform(context))
+        import tempfile
+        from pathlib import Path
+
+        from hopper_bringup.launcher import node_commands
+
+        def arg(name: str) -> str:
+            return LaunchConfiguration(name).perform(context)
+
+        params = arg("params") or str(default_config())
+        options = dict(controller=arg("controller"), seed=int(arg("seed")),
+                       duration=float(arg("duration")), plant=arg("plant"),
+                       port=arg("port") or None, arm=arg("arm") == "true", cpus=arg("cpus"))
+        compose = arg("compose") == "true"
+        # the launch arguments go into a file of node-named sections after the configuration,
+        # exactly as ./hopper run passes them (a parameters dict would land under /**, which
+        # the configuration's node sections beat)
+        workdir = Path(tempfile.mkdtemp(prefix="hopper-launch-"))
+        (name, cmd), *_ = node_commands(Path(params), workdir=workdir, compose=compose,
+                                        **options)
+        files = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--params-file"]
+        if compose:
+            return [Node(package="hopper_bringup", executable="graph", parameters=files,
+                         arguments=cmd[1:cmd.index("--ros-args")], output="screen")]
+        specs = node_specs(params, **options)
         return [Node(package=s["package"], executable=s["executable"], name=s["name"],
-                     parameters=s["parameters"], output="screen") for s in specs]
+                     parameters=files, output="screen") for s in specs]
 
     return LaunchDescription([
         DeclareLaunchArgument("controller", default_value="paper",
@@ -46,5 +63,8 @@ def generate_launch_description():  # noqa: ANN201 - launch API
         DeclareLaunchArgument("cpus", default_value="auto",
                               description="auto | none | a CPU list for the control chain "
                               "(see ./hopper run --cpus)"),
+        DeclareLaunchArgument("compose", default_value="false",
+                              description="true: the simulator's nodes in one process "
+                              "(ros2 run hopper_bringup graph)"),
         OpaqueFunction(function=nodes),
     ])

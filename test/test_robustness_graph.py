@@ -126,23 +126,24 @@ def test_estimator_killed_and_restarted(tmp_path):
         sensors = g.collect(LegSensors, "/hopper/sensors", QOS)
         commands = g.collect(TorqueCommand, "/hopper/torque_command", QOS)
         cfg, procs = _start_graph(g)
-        assert g.spin_until(lambda: truth and truth[-1].hop >= 3, timeout=120)
+        assert g.spin_until(lambda: truth and truth[-1].hop >= 3 and commands, timeout=120)
         g.kill(procs["estimator"])
         wall_kill = time.monotonic()
-        n_cmd = len(commands)
-        t_kill = _t(truth[-1])
+        t_kill = _t(truth[-1])  # a lower bound: this process sees the streams late
         # the controller has no state to answer; the plant waits for the estimator until its
         # liveliness lease expires, then runs on with zero torque
         assert g.spin_until(lambda: _t(sensors[-1]) > t_kill + 0.3, timeout=30)
         assert time.monotonic() - wall_kill < LEASE + 2.0
-        t_cmd = max(_t(c) for c in commands)  # the last sample answered
-        assert len(commands) - n_cmd <= 5 and t_cmd <= t_kill + 0.01
-        assert all(m.motor_torque == 0.0 for m in sensors if _t(m) > t_cmd + 0.0015)
+        g.spin_until(lambda: False, timeout=0.5)  # what was on its way arrives
+        t_cmd = max(_t(c) for c in commands)  # the last sample the controller answered
+        assert t_cmd >= t_kill - 0.005
+        degraded = [m for m in sensors if _t(m) > t_cmd + 0.0015]
+        assert len(degraded) > 100 and all(m.motor_torque == 0.0 for m in degraded)
         g.start("hopper_control", "estimator", "--params-file", cfg)
         t_restart = _t(truth[-1])
         assert g.spin_until(lambda: _t(truth[-1]) > t_restart + 10.0, timeout=180)
         _assert_resumed(_apexes(truth, t_restart, t_restart + 10.0))
-        assert any(c.torque > 0.5 for c in commands[n_cmd:])  # non-zero commands again
+        assert any(c.torque > 0.5 for c in commands if _t(c) > t_restart)  # pushing again
     finally:
         codes = g.close()
     assert codes["plant#0"] == 0 and codes["controller#2"] == 0 and codes["estimator#3"] == 0

@@ -81,9 +81,11 @@ class Controller(Node):
     def on_state(self, data: bytes) -> None:
         """One command per state sample (HopperState CDR), stamped with the sample's stamp; the
         sample's cycle event (if any) acts first, as the estimator publishes it first."""
-        self.last_state = time.monotonic()
         sec, nanosec, frame, phase, z, zdot, p, pdot, hop = STATE.decode(data)
         t = sec + nanosec * 1e-9
+        if t == self.t_last and self.last_state is not None:  # answered already
+            return
+        self.last_state = time.monotonic()
         self.t_last = t
         kind = self.cycle.update(Phase(phase), zdot)
         if kind is not None:

@@ -43,6 +43,8 @@ class Estimator(Node):
         sample's stamp and frame."""
         sec, nanosec, frame, z, p, _omega, _leg, torque, _commanded = SENSORS.decode(data)
         t = sec + nanosec * 1e-9
+        if t == self.core.t_prev:  # sent again for a reader that joined late: answered
+            return
         if self.core.t_prev is not None and t < self.core.t_prev:
             self.get_logger().warning("sensor time went backwards: estimator reset")
             self.core.reset()

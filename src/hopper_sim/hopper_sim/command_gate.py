@@ -20,7 +20,7 @@ class CommandGate:
     period: float                           # s, control period (for "late" commands)
     counts: dict[str, int] = field(default_factory=lambda: {
         "rejected_nonfinite": 0, "rejected_absurd": 0, "stale_stamp": 0, "timeouts": 0,
-        "steps": 0, "late_ticks": 0})
+        "steps": 0, "late_ticks": 0, "samples_sent_again": 0})
     _sent: OrderedDict = field(default_factory=OrderedDict)
     # a histogram, not a list: the percentiles of a long run then cost no sort in the loop
     # (sorting 30,000 latencies once a second made a 1 kHz realtime plant late)

@@ -118,6 +118,7 @@ class Plant(Node):
         self.sensors.reset()
         self.cmd, self.cmd_t = 0.0, -math.inf
         self.pending: float | None = None  # lockstep: the answer that came while paused
+        self.sample, self.readers = b"", 0  # the last sample's bytes, and its readers then
         self.started = False
         self.degraded = False
         self.finished = False
@@ -141,8 +142,10 @@ class Plant(Node):
         applied = self.sim.applied_torque()
         # the sensor sample first, as CDR bytes (hopper_sim.wire): the estimator works on it
         # while the plant publishes the rest
-        self.pub_sensors.publish(rc.SENSORS.encode(sec, nanosec, FRAME, z, p, omega, leg,
-                                                   applied, float(self.sim.y[5])))
+        self.sample = rc.SENSORS.encode(sec, nanosec, FRAME, z, p, omega, leg, applied,
+                                        float(self.sim.y[5]))
+        self.pub_sensors.publish(self.sample)
+        self.readers = self.pub_sensors.get_subscription_count()
         self.waiting_since = time.monotonic()
         self.gate.sample_sent(ns, self.waiting_since)
         # the rest only to those who listen (a late subscriber is matched, then served): with
@@ -270,6 +273,14 @@ class Plant(Node):
             return
         if now - self.waiting_since < LOOK_AFTER:  # the answer is usually on its way
             return
+        readers = self.pub_sensors.get_subscription_count()
+        if readers > self.readers:
+            # a reader matched after the sample went out (an estimator started after someone
+            # else listened): it missed the sample, so the sample goes out again, the same
+            # bytes; those who had it drop a sample they already answered
+            self.pub_sensors.publish(self.sample)
+            self.counts["samples_sent_again"] += 1
+        self.readers = readers
         lost = [peer.name for peer in (self.controller, self.estimator) if self.gone(peer)]
         if lost:
             self.counts["timeouts"] += 1

@@ -19,7 +19,7 @@ from hopper_sim.model import State
 from hopper_sim.params import HopperParams
 from hopper_sim.simulate import PaperGains
 
-TARGET = 25_000.0  # simulated s per wall s over a sweep, on this 2-core machine (issue 7)
+TARGET = 25_000.0  # simulated s per wall s over a sweep, on this 2-core machine
 
 
 def main() -> None:

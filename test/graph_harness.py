@@ -176,3 +176,9 @@ def run_cli(args: list[str], timeout: float = 400.0) -> subprocess.CompletedProc
                               env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
     finally:
         Path(f"/tmp/hopper-domain-{domain}.lock").unlink(missing_ok=True)
+
+
+# The emulated ODrive stands for a board with its own processor: at SCHED_FIFO a busy host
+# (another test, CI's neighbours) cannot starve it, as it cannot starve a real board (where
+# SCHED_FIFO is refused the emulator says so and runs on).
+EMULATED_BOARD = ("--rt-priority", "20")

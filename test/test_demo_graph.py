@@ -23,8 +23,9 @@ def _run_graph_with(extra: list[str], duration: float) -> subprocess.CompletedPr
 def test_run_hops_through_the_graph_and_stops_cleanly(tmp_path):
     out = _run_graph(4)
     if out.returncode != 0 and KNOWN_RCLPY_FLAKE in out.stderr:
-        # Known, not yet understood, intermittent rclpy take_message failure (README, "Known
-        # problem"); retried once only for exactly that message, so no other failure is hidden.
+        # Known, not yet understood, intermittent rclpy take_message failure
+        # (docs/limitations.md); retried once only for exactly that message, so no other
+        # failure is hidden.
         out = _run_graph(4)
     assert out.returncode == 0, out.stdout + out.stderr
     hops = [ln for ln in out.stdout.splitlines() if ln.startswith("hop ")]

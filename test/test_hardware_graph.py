@@ -13,7 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from hopper_msgs.msg import LegSensors, TorqueCommand
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from graph_harness import Graph, run_cli
+from graph_harness import EMULATED_BOARD, Graph, run_cli
 
 # best effort: the driver's reliable writers keep 1 s of history, and a reliable reader in this
 # Python test process would fall behind 1 kHz samples and see /diagnostics seconds late
@@ -30,8 +30,9 @@ def _config() -> str:
 def _emulator(tmp: Path, *flags: str) -> tuple[subprocess.Popen, Path]:
     link = tmp / "odrive"
     log = open(tmp / "emulator.log", "wb")
-    proc = subprocess.Popen([sys.executable, "-m", "hopper_hw.emulator", "--params", _config(),
-                             "--link", str(link), *flags], stdout=log, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen([sys.executable, "-m", "hopper_hw.emulator", *EMULATED_BOARD,
+                             "--params", _config(), "--link", str(link), *flags], stdout=log,
+                            stderr=subprocess.STDOUT)
     end = time.monotonic() + 30
     while not link.exists() and time.monotonic() < end and proc.poll() is None:
         time.sleep(0.05)
@@ -149,8 +150,8 @@ def test_the_swap_hops_like_the_simulator(tmp_path):
     params.write_text(yaml.safe_dump(cfg))
     for attempt in range(2):
         # one retry (the failure message shows the first run): a host that starves the driver
-        # for 50 ms times its write out and it goes safe, as on a real leg (README, "Not there
-        # yet"; the emulator-stall cause of session 4's disarms is fixed)
+        # for 50 ms times its write out and it goes safe, as on a real leg (docs/limitations.md;
+        # the emulator stalling inside a batch of lines no longer counts as a disarm)
         (tmp_path / f"try{attempt}").mkdir()
         emu, link = _emulator(tmp_path / f"try{attempt}")
         try:

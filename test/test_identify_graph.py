@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from graph_harness import run_cli
+from graph_harness import EMULATED_BOARD, run_cli
 
 TRUE = {"F_p": 3.5, "F_z": 2.5, "F_a": 1.0, "c": 8.0}  # none of them Table 1's
 
@@ -65,8 +65,9 @@ def test_identify_works_unchanged_on_a_hardware_driver_bag(tmp_path):
     link = tmp_path / "odrive"
     cfg = _config(tmp_path)
     log = open(tmp_path / "emulator.log", "wb")
-    emu = subprocess.Popen([sys.executable, "-m", "hopper_hw.emulator", "--params", str(cfg),
-                            "--link", str(link)], stdout=log, stderr=subprocess.STDOUT)
+    emu = subprocess.Popen([sys.executable, "-m", "hopper_hw.emulator", *EMULATED_BOARD,
+                            "--params", str(cfg), "--link", str(link)], stdout=log,
+                           stderr=subprocess.STDOUT)
     try:
         end = time.monotonic() + 30
         while not link.exists() and time.monotonic() < end:

@@ -89,7 +89,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="after an unplug, open a new pty S seconds later")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--duration", type=float, default=None, help="exit after this long [s]")
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="run at SCHED_FIFO with this priority (1-99): the emulated device "
+                    "stands for a board with its own processor, which a busy host should not "
+                    "starve (0: the normal scheduler)")
     args = ap.parse_args(argv)
+    if not 0 <= args.rt_priority <= 99:
+        ap.error(f"--rt-priority = {args.rt_priority}: allowed range is [0, 99]")
     for name in ("drop", "corrupt"):
         if not 0.0 <= getattr(args, name) <= 1.0:
             ap.error(f"--{name} = {getattr(args, name)}: allowed range is [0, 1]")
@@ -121,6 +127,14 @@ def serve(args: argparse.Namespace) -> int:
     link = Path(args.link) if args.link else None
     pty: Pty | None = Pty(link)
     print(f"emulated ODrive on {pty.path}" + (f" (link {link})" if link else ""), flush=True)
+    if args.rt_priority:
+        from hopper_sim.sched import fifo_process
+
+        try:
+            fifo_process(args.rt_priority)
+            print(f"emulator: SCHED_FIFO priority {args.rt_priority}", flush=True)
+        except OSError as exc:
+            print(f"emulator: SCHED_FIFO refused ({exc}); normal scheduler", flush=True)
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))

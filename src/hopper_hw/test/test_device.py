@@ -92,7 +92,7 @@ class FakeClock:
 
 def test_a_stall_of_the_emulator_inside_a_batch_of_lines_is_not_blamed_on_the_driver():
     """The emulator read ``f 0`` and ``f 1`` in one batch and the host did not run it for
-    124 ms between the two (seen under load, session 5): the driver's zero-torque feed was
+    124 ms between the two (seen under load): the driver's zero-torque feed was
     waiting in the pty all that time, so the device's watchdog must not expire. A driver that
     really stops feeding still trips it, through the same clock."""
     from hopper_hw.emulator import DeviceClock

@@ -768,7 +768,7 @@ def run_one(prm: np.ndarray, law: np.ndarray, y0: np.ndarray, phase0: int, t_end
 
     Returns (status, n_events, y_end, phase_end, stance_motor_work, hops).
 
-    (perf, session 5: numba's reference counting was about 40 % of this kernel's time; fewer
+    (perf: numba's reference counting was about 40 % of this kernel's time; fewer
     calls that pass arrays made it faster, per-thread copies of the shared rows did not.)"""
     st = _new_store()
     pv = _pieces(prm, law)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import fields
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
@@ -10,6 +9,7 @@ from rclpy.duration import Duration
 from rclpy.qos import LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_sim.params import HopperParams, ParameterError
+from hopper_sim.sched import cpu_text, fifo_process, parse_cpus, pin_process
 
 LEASE = 5.0  # s, default DDS liveliness lease of the graph's nodes (parameter liveliness_lease)
 
@@ -64,50 +64,6 @@ def declare_model(node) -> HopperParams:  # noqa: ANN001
     return HopperParams(**values)
 
 
-def parse_cpus(text: str, name: str = "cpus") -> set[int] | None:
-    """A CPU list as ``taskset -c`` writes it ('1', '0,2', '0-3', '0-1,3') -> the set of CPUs;
-    '' -> None (no pinning). Every CPU must be one this process may run on."""
-    text = str(text).strip()
-    if not text:
-        return None
-    allowed = sorted(os.sched_getaffinity(0))
-    have = cpu_text(allowed)
-    cpus: set[int] = set()
-    try:
-        for part in text.split(","):
-            lo, _, hi = part.partition("-")
-            cpus.update(range(int(lo), int(hi or lo) + 1))
-    except ValueError:
-        cpus = set()
-    if not cpus or not cpus <= set(allowed):
-        raise ParameterError(f"{name} = {text!r}: allowed: CPUs of {have} (this machine's, as "
-                             "'1', '0,2' or '0-3'), or '' for no pinning")
-    return cpus
-
-
-def cpu_text(cpus) -> str:  # noqa: ANN001
-    """[0, 1, 2, 5] -> '0-2,5'."""
-    out, run = [], []
-    for c in sorted(cpus):
-        if run and c != run[-1] + 1:
-            out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
-            run = []
-        run.append(c)
-    if run:
-        out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
-    return ",".join(out)
-
-
-def pin_process(cpus: set[int]) -> None:
-    """Every thread of this process (the interpreter's, rclpy's, the DDS library's) onto
-    ``cpus``; threads started later inherit the mask of the thread that starts them."""
-    for tid in os.listdir("/proc/self/task"):
-        try:
-            os.sched_setaffinity(int(tid), cpus)
-        except ProcessLookupError:  # the thread ended meanwhile
-            pass
-
-
 def apply_cpus(node, pin: bool = True) -> bool:  # noqa: ANN001
     """The ``cpus`` parameter every hopper node has: pin the node's process to those CPUs
     (with ``pin``; composed nodes share one process, pinned by the first that sets it).
@@ -142,12 +98,8 @@ def apply_rt_priority(node, apply: bool = True) -> bool:  # noqa: ANN001
     if prio == 0 or not apply:
         return False
     try:
-        for tid in os.listdir("/proc/self/task"):
-            try:
-                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(prio))
-            except ProcessLookupError:  # the thread ended meanwhile
-                pass
-    except (PermissionError, OSError) as exc:
+        fifo_process(prio)
+    except OSError as exc:
         node.get_logger().warning(f"rt_priority = {prio}: SCHED_FIFO refused ({exc}); "
                                   "running with the normal scheduler")
         return False

@@ -1,0 +1,61 @@
+"""Where and how a process runs: CPU lists, pinning, SCHED_FIFO (pure; no ROS)."""
+
+from __future__ import annotations
+
+import os
+
+from hopper_sim.params import ParameterError
+
+
+def parse_cpus(text: str, name: str = "cpus") -> set[int] | None:
+    """A CPU list as ``taskset -c`` writes it ('1', '0,2', '0-3', '0-1,3') -> the set of CPUs;
+    '' -> None (no pinning). Every CPU must be one this process may run on."""
+    text = str(text).strip()
+    if not text:
+        return None
+    allowed = sorted(os.sched_getaffinity(0))
+    have = cpu_text(allowed)
+    cpus: set[int] = set()
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.partition("-")
+            cpus.update(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        cpus = set()
+    if not cpus or not cpus <= set(allowed):
+        raise ParameterError(f"{name} = {text!r}: allowed: CPUs of {have} (this machine's, as "
+                             "'1', '0,2' or '0-3'), or '' for no pinning")
+    return cpus
+
+
+def cpu_text(cpus) -> str:  # noqa: ANN001
+    """[0, 1, 2, 5] -> '0-2,5'."""
+    out, run = [], []
+    for c in sorted(cpus):
+        if run and c != run[-1] + 1:
+            out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+            run = []
+        run.append(c)
+    if run:
+        out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+    return ",".join(out)
+
+
+def pin_process(cpus: set[int]) -> None:
+    """Every thread of this process (the interpreter's, rclpy's, the DDS library's) onto
+    ``cpus``; threads started later inherit the mask of the thread that starts them."""
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except ProcessLookupError:  # the thread ended meanwhile
+            pass
+
+
+def fifo_process(prio: int) -> None:
+    """Every thread of this process on SCHED_FIFO at ``prio`` (1-99; threads started later
+    inherit it). Raises OSError (PermissionError) where real-time scheduling is refused."""
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(prio))
+        except ProcessLookupError:  # the thread ended meanwhile
+            pass

@@ -19,7 +19,8 @@ def _start_graph(g):
     """Plant, estimator, controller. Without commands the lockstep plant runs on at 0.25 x real
     time here: restarting a Python node takes about a second of wall time, and at real-time
     pace the hopper would by then sink below the paper law's minimum hopping height (about
-    2 cm apex, below which its hops decay: docs/graph.md), which is not what these tests are about."""
+    2 cm apex, below which its hops decay: docs/graph.md), which is not what these tests are
+    about."""
     from hopper_bringup.cli import default_config
 
     cfg = str(default_config())

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from hopper_sim.model import ModelError
 from hopper_sim.params import HopperParams, ParameterError, load_yaml_section, params_from_yaml
-from hopper_sim.simulate import HOP_KEYS, PaperGains, simulate_paper, steady_state
+from hopper_sim.simulate import PaperGains, simulate_paper, steady_state
 
 
 def default_config() -> Path:

@@ -12,7 +12,7 @@ import numpy as np
 from hopper_control.estimator import EstimatorConfig, EventKind, PhaseEstimator
 from hopper_control.laws import LawConfig, TorqueController
 from hopper_sim.hybrid import HybridSimulator
-from hopper_sim.model import Phase, State
+from hopper_sim.model import State
 from hopper_sim.params import HopperParams
 from hopper_sim.sensors import SensorModel, SensorSampler
 

@@ -11,7 +11,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
 
-from hopper_control.cycle import CycleTracker, EventKind, HopLedger
+from hopper_control.cycle import CycleTracker, HopLedger
 from hopper_control.laws import LawConfig, TorqueController
 from hopper_sim.graph_loop import HotPublisher
 from hopper_sim.model import Phase, State

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hopper_sim.params import HopperParams, ParameterError, params_from_yaml
+from hopper_sim.params import ParameterError, params_from_yaml
 
 ALIASES = {"Fp": "F_p", "Fz": "F_z", "Fa": "F_a", "Fn": "F_a", "F_n": "F_a"}
 

@@ -19,7 +19,6 @@ stance_motor_work`` (the state after the event). Status codes: :data:`STATUS`.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from numba import njit, prange

@@ -174,7 +174,6 @@ def fail(node, exc: Exception) -> None:  # noqa: ANN001
     raise SystemExit(2) from exc
 
 
-__all__ = ["apply_cpus", "apply_rt_priority", "cpu_text", "declare", "declare_lease", "declare_model", "fail",
-           "live_qos_policies", "parse_cpus", "pin_process", "spin", "spin_nodes", "stream_qos",
-           "watch_qos",
-           "LEASE", "ParameterError", "STREAM_QOS"]
+__all__ = ["apply_cpus", "apply_rt_priority", "cpu_text", "declare", "declare_lease",
+           "declare_model", "fail", "live_qos_policies", "parse_cpus", "pin_process", "spin",
+           "spin_nodes", "stream_qos", "watch_qos", "LEASE", "ParameterError", "STREAM_QOS"]

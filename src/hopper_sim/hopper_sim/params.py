@@ -54,7 +54,7 @@ class HopperParams:
     l0: float = 0.595         # m, maximum leg length (Table 1)
     J: float = 2.7e-4         # kg m^2, motor + screw inertia (Table 1)
     lead: float = 0.005       # m/rev, ball screw lead (Section 2: 5 mm/rev)
-    p_min: float = 0.0        # m, nut end stop (actuator rest length); assumption, see docs/model.md
+    p_min: float = 0.0        # m, nut end stop (actuator rest length); assumption (docs/model.md)
     g: float = G              # m/s^2
 
     def __post_init__(self) -> None:

@@ -9,7 +9,7 @@ from graph_harness import executable
 
 NODES = [("hopper_sim", "plant"), ("hopper_control", "estimator"),
          ("hopper_control", "controller"), ("hopper_bag", "recorder"),
-         ("hopper_hw", "driver"), ("hopper_hw", "emulator")]
+         ("hopper_hw", "driver"), ("hopper_hw", "emulator"), ("hopper_bringup", "graph")]
 
 
 @pytest.mark.parametrize("pkg", ["hopper_msgs", "hopper_sim", "hopper_control",

@@ -11,6 +11,14 @@
   <exec_depend>hopper_msgs</exec_depend>
   <exec_depend>hopper_ident</exec_depend>
   <exec_depend>hopper_design</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>hopper_bag</exec_depend>
+  <exec_depend>hopper_hw</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rclpy</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -10,6 +10,9 @@
   <exec_depend>hopper_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>hopper_sim</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

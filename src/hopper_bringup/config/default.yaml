@@ -36,7 +36,8 @@ plant:
 
 estimator:
   ros__parameters:
-    contact_hysteresis: 0.001  # m, z must pass l0 by this much to change phase
+    min_dwell: 0.02           # s, shortest phase that may end (no second touchdown in a hop)
+    z_noise: 0.00001          # m, 1 sigma of the body-height measurement (encoder quantisation)
 
 controller:
   ros__parameters:

@@ -193,6 +193,8 @@ def serve(args: argparse.Namespace) -> int:
     finally:
         if pty is not None:
             pty.close()
+        if link is not None and link.is_symlink():  # no dangling --link once the device is gone
+            link.unlink()
         print(f"emulator: {device.counts}", flush=True)
     return 0
 

@@ -149,7 +149,9 @@ def main() -> None:
     from hopper_bringup.launcher import RT_PRIORITY
 
     for label, cpus in placements:
-        for prio in (0, RT_PRIORITY):
+        # SCHED_FIFO only where the kernel places the nodes, as --cpus auto does: with every
+        # node and its DDS threads at one FIFO priority on one CPU the graph did not start
+        for prio in (0, RT_PRIORITY) if not cpus else (0,):
             rt = realtime(rt_seconds, cpus, prio)
             late, steps = int(rt["late_ticks_run"]), int(rt["steps_run"])
             sched = f"SCHED_FIFO {prio}" if prio else "normal scheduler"

@@ -53,7 +53,9 @@ def realtime_priority(cpus: str = "auto", lockstep: bool = True) -> int:
     """``--cpus auto``: the SCHED_FIFO priority of a realtime graph's control chain (plant or
     driver, estimator, controller; 0 for lockstep, where a chain that runs flat out must not
     shut out the rest of the machine). At 1 kHz on this 2-core machine it took periods late
-    about half as often (0.20 % against 0.35-0.42 %, 30 s runs, bench/bench_graph.py)."""
+    about a third as often (0.18 % against 0.66 % in 60 s, bench/bench_graph.py). Never
+    together with pinning: with every node and its DDS threads at one FIFO priority on one CPU
+    the graph did not start in the bench (FIFO threads of equal priority do not share a CPU)."""
     return RT_PRIORITY if cpus == "auto" and not lockstep else 0
 
 

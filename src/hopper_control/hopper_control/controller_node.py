@@ -67,12 +67,9 @@ class Controller(Node):
         cfg = LawConfig(**{**self.core.cfg.__dict__, **{p.name: p.value for p in changes
                                                        if p.name in TUNABLE}})
         try:
-            cfg.validate(self.params)
+            self.core.reconfigure(cfg)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        self.core.cfg = cfg
-        if any(p.name == "taubar" for p in changes):
-            self.core.taubar = cfg.taubar
         return SetParametersResult(successful=True)
 
     def on_plant_info(self, msg: PlantInfo) -> None:

@@ -88,6 +88,17 @@ class TorqueController:
         self.saturated = False  # the last height-law command was at a torque limit
         self.height_map = HeightMap(params, cfg.kp, cfg.kd) if cfg.law == "height" else None
 
+    def reconfigure(self, cfg: LawConfig) -> None:
+        """New gains while running (validated first: a bad value raises and changes nothing).
+        Every part of the law takes them: a new taubar is the stance level at once, and new
+        flight gains rebuild the height law's one-hop predictor, which models them."""
+        cfg.validate(self.params)
+        old, self.cfg = self.cfg, cfg
+        if cfg.taubar != old.taubar:
+            self.taubar = cfg.taubar
+        if (cfg.kp, cfg.kd) != (old.kp, old.kd) and self.height_map is not None:
+            self.height_map = HeightMap(self.params, cfg.kp, cfg.kd)
+
     def on_event(self, kind: str, apex_above_l0: float | None = None,
                  state: State | None = None) -> None:
         if kind == "BOTTOM":

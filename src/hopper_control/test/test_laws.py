@@ -118,3 +118,25 @@ def test_height_law_recovers_after_the_body_mass_changes(factor):
     assert sim.params.m_b == pytest.approx(PRM.m_b * factor)
     ap = [a - PRM.l0 for a in log.true_apexes]
     assert _settled_from(ap[8:], 0.10) <= 10
+
+
+def test_new_gains_reach_every_part_of_the_height_law():
+    from dataclasses import replace
+
+    from hopper_control.laws import HeightMap
+    from hopper_sim.model import State
+
+    ctrl = TorqueController(PRM, LawConfig(law="height"))
+    apex = State(PRM.l0 + 0.1, 0.0, PRM.p_min + 0.004, 0.0)
+    before = ctrl.height_map.predict(apex)
+    ctrl.reconfigure(replace(ctrl.cfg, kp=40.0, kd=4.0))
+    # the one-hop predictor now models the new flight gains, exactly as one built with them
+    np.testing.assert_array_equal(ctrl.height_map.predict(apex),
+                                  HeightMap(PRM, 40.0, 4.0).predict(apex))
+    assert not np.array_equal(ctrl.height_map.predict(apex), before)
+    assert ctrl.torque(Phase.FLIGHT, 0.01, 0.0) == pytest.approx(-40.0 * 0.01)
+    with pytest.raises(ValueError, match="taubar = 2.5"):
+        ctrl.reconfigure(replace(ctrl.cfg, taubar=2.5))
+    assert ctrl.cfg.kp == 40.0 and ctrl.cfg.taubar == 1.2  # a refused change changes nothing
+    ctrl.reconfigure(replace(ctrl.cfg, taubar=0.9))
+    assert ctrl.taubar == 0.9

@@ -94,11 +94,15 @@ def _start_driver_graph(g: Graph, link: Path, arm: bool = False) -> dict:
     # a 0.3 s device watchdog: under the whole suite this shared 2-core machine has stalled the
     # driver for about 100 ms, which trips the default 100 ms watchdog before a fault test gets
     # to its fault (the default is what the device and driver unit tests run)
+    # the chain at SCHED_FIFO, as ./hopper run --cpus auto starts a hardware graph
+    from hopper_bringup.launcher import RT_PRIORITY
+
+    rt = f"rt_priority:={RT_PRIORITY}"
     procs = {"driver": g.start("hopper_hw", "driver", "--params-file", cfg, "-p",
                                f"port:={link}", "-p", f"arm_on_start:={str(arm).lower()}",
-                               "-p", f"watchdog_timeout:={WATCHDOG}")}
+                               "-p", f"watchdog_timeout:={WATCHDOG}", "-p", rt)}
     for name in ("estimator", "controller"):
-        procs[name] = g.start("hopper_control", name, "--params-file", cfg)
+        procs[name] = g.start("hopper_control", name, "--params-file", cfg, "-p", rt)
     return procs
 
 

@@ -221,6 +221,8 @@ def test_a_stalled_recorder_holds_the_lockstep_plant_and_loses_nothing(tmp_path)
         rec.popen.send_signal(signal.SIGTERM)
         rec.popen.wait(timeout=20)
         assert rec.popen.returncode == 0
+        # the plant's last word: it reports its counters once more as it stops
+        g.spin_until(lambda: False, timeout=0.5)
     finally:
         g.close()
     plant = [{kv.key: kv.value for kv in s.values} for d in diags for s in d.status

@@ -211,8 +211,10 @@ class Plant(Node):
         self.release_held()
 
     def on_exit(self) -> None:
-        """Stopping: give a recorder that is behind up to 2 s to catch up (to within its report
-        interval of 20 samples) before the writers go, which drops what it has not received."""
+        """Stopping: report the counters once more, and give a recorder that is behind up to
+        2 s to catch up (to within its report interval of 20 samples) before the writers go,
+        which drops what it has not received."""
+        self.publish_diagnostics()
         sub = self.progress_sub
         end = time.monotonic() + 2.0
         while (sub is not None and self.brake.recorded is not None and time.monotonic() < end

@@ -9,6 +9,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>hopper_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
@@ -18,6 +19,7 @@
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-mcap-ros2</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -13,5 +13,6 @@ setup(
     zip_safe=True,
     description="Rosbag2 (MCAP) recorder and bag tools of the hopper",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["recorder = hopper_bag.recorder_node:main"]},
+    entry_points={"console_scripts": ["recorder = hopper_bag.recorder_node:main",
+                                      "view = hopper_bag.view_node:main"]},
 )

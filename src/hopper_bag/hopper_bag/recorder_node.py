@@ -23,6 +23,7 @@ DEFAULT_TOPICS = [
     ("/hopper/hop_summary", "hopper_msgs/msg/HopSummary"),
     ("/hopper/sim/truth", "hopper_msgs/msg/HopperState"),
     ("/hopper/plant_info", "hopper_msgs/msg/PlantInfo"),
+    ("/hopper/markers", "visualization_msgs/msg/MarkerArray"),
     ("/joint_states", "sensor_msgs/msg/JointState"),
     ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
     ("/clock", "rosgraph_msgs/msg/Clock"),

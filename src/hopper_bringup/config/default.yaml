@@ -38,6 +38,7 @@ estimator:
   ros__parameters:
     min_dwell: 0.02           # s, shortest phase that may end (no second touchdown in a hop)
     z_noise: 0.00001          # m, 1 sigma of the body-height measurement (encoder quantisation)
+    marker_rate: 30.0         # Hz of sample time: the leg on /hopper/markers while listened (0: off)
 
 controller:
   ros__parameters:

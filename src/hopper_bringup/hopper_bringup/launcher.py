@@ -83,11 +83,14 @@ def executable(pkg: str, exe: str) -> Path:
 
 def node_specs(params_file: str | Path, controller: str, seed: int,
                record: str | Path | None = None, duration: float = 0.0, plant: str = "sim",
-               port: str | None = None, arm: bool = False, cpus: str = "auto") -> list[dict]:
+               port: str | None = None, arm: bool = False, cpus: str = "auto",
+               view: int | None = None) -> list[dict]:
     """The graph: package, executable, node name and parameters (files and overrides) of every
     node. ``./hopper run`` and ``launch/hopper.launch.py`` both build from this. With
     ``plant="hardware"`` the hardware driver takes the simulator's place; the estimator and the
-    controller are the same nodes with the same parameters. ``cpus``: see :func:`placement`."""
+    controller are the same nodes with the same parameters. ``cpus``: see :func:`placement`.
+    ``view``: a port for the Foxglove live view (``ros2 run hopper_bag view``; 0: a free one),
+    or None for no view."""
     from hopper_control.laws import LAWS
 
     if controller not in LAWS:
@@ -119,6 +122,11 @@ def node_specs(params_file: str | Path, controller: str, seed: int,
             overrides["law"] = controller
         specs.append({"package": pkg, "executable": exe, "name": exe,
                       "parameters": [str(params_file), overrides]})
+    if view is not None:  # off the control chain: never pinned with it
+        if not 0 <= int(view) <= 65535:
+            raise ValueError(f"view = {view}: a port, 0 to 65535")
+        specs.append({"package": "hopper_bag", "executable": "view", "name": "view",
+                      "parameters": [str(params_file), {"port": int(view)}]})
     return specs
 
 
@@ -140,19 +148,22 @@ def write_overrides(directory: Path, overrides: dict[str, dict]) -> Path:
 def node_commands(params_file: Path, controller: str, seed: int, workdir: Path,
                   record: str | Path | None = None, duration: float = 0.0,
                   plant: str = "sim", port: str | None = None, arm: bool = False,
-                  cpus: str = "auto", compose: bool = False) -> list[tuple[str, list[str]]]:
+                  cpus: str = "auto", compose: bool = False,
+                  view: int | None = None) -> list[tuple[str, list[str]]]:
     """The processes of the graph as ``ros2 run`` would start them: the configuration file,
     then a file with the command line's overrides (written into ``workdir``). With ``compose``
-    one process, ``ros2 run hopper_bringup graph``, holds every node."""
-    specs = node_specs(params_file, controller, seed, record, duration, plant, port, arm, cpus)
+    one process, ``ros2 run hopper_bringup graph``, holds every node but the live view."""
+    specs = node_specs(params_file, controller, seed, record, duration, plant, port, arm, cpus,
+                       view)
     extra = write_overrides(workdir, {s["name"]: s["parameters"][1] for s in specs})
     files = ["--ros-args", "--params-file", str(params_file), "--params-file", str(extra)]
+    alone = [s for s in specs if not compose or s["name"] == "view"]
+    cmds = [(s["name"], [str(executable(s["package"], s["executable"])), *files]) for s in alone]
     if compose:
-        names = ",".join(s["name"] for s in specs)
-        return [("graph", [str(executable("hopper_bringup", "graph")), "--nodes", names,
-                           *files])]
-    return [(s["name"], [str(executable(s["package"], s["executable"])), *files])
-            for s in specs]
+        names = ",".join(s["name"] for s in specs if s["name"] != "view")
+        cmds.insert(0, ("graph", [str(executable("hopper_bringup", "graph")), "--nodes", names,
+                                  *files]))
+    return cmds
 
 
 def run(args: argparse.Namespace) -> int:
@@ -200,7 +211,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     for name, cmd in node_commands(cfg, args.controller, args.seed, logdir, record,
                                    args.duration if args.plant == "sim" else 0.0, args.plant,
-                                   args.port, args.arm, args.cpus, args.compose):
+                                   args.port, args.arm, args.cpus, args.compose, args.view):
         log = open(logdir / f"{name}.log", "wb")
         procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                        start_new_session=True)
@@ -212,6 +223,8 @@ def run(args: argparse.Namespace) -> int:
     rt = realtime_priority(args.cpus, runs_lockstep(cfg, args.plant))
     where += f", control chain at SCHED_FIFO {rt}" if rt else ""
     where += ", composed in one process" if args.compose else ""
+    where += f", Foxglove live view on ws://127.0.0.1:{args.view}" if args.view is not None \
+        else ""
     print(f"hopper run: plant {args.plant}, controller {args.controller}, {args.duration} s "
           f"({what}), domain {args.domain}{where}, config {cfg} (logs: {logdir})", flush=True)
     try:
@@ -363,4 +376,7 @@ def add_subcommands(sub) -> None:  # noqa: ANN001
                    help="the simulator's nodes (and the recorder) in one process on one loop "
                    "(ros2 run hopper_bringup graph): a lockstep run several times faster, the "
                    "same streams; separate processes (the default) isolate the nodes")
+    r.add_argument("--view", type=int, nargs="?", const=8765, metavar="PORT",
+                   help="a live view for Foxglove: a WebSocket server (default port 8765) with "
+                   "the contract topics and the leg's markers (ros2 run hopper_bag view)")
     r.set_defaults(func=run)

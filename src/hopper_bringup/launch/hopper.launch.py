@@ -27,11 +27,26 @@ def generate_launch_description():  # noqa: ANN201 - launch API
         def arg(name: str) -> str:
             return LaunchConfiguration(name).perform(context)
 
+        def number(name: str, kind: type):  # noqa: ANN202
+            try:
+                return kind(arg(name))
+            except ValueError:
+                raise ValueError(f"launch argument {name}:={arg(name)!r}: "
+                                 f"{'an integer' if kind is int else 'a number'}") from None
+
+        def flag(name: str) -> bool:
+            if arg(name) not in ("true", "false"):
+                raise ValueError(f"launch argument {name}:={arg(name)!r}: true or false")
+            return arg(name) == "true"
+
         params = arg("params") or str(default_config())
-        options = dict(controller=arg("controller"), seed=int(arg("seed")),
-                       duration=float(arg("duration")), plant=arg("plant"),
-                       port=arg("port") or None, arm=arg("arm") == "true", cpus=arg("cpus"))
-        compose = arg("compose") == "true"
+        if not Path(params).is_file():
+            raise ValueError(f"launch argument params:={params!r}: no such file")
+        options = dict(controller=arg("controller"), seed=number("seed", int),
+                       duration=number("duration", float), plant=arg("plant"),
+                       port=arg("port") or None, arm=flag("arm"), cpus=arg("cpus"),
+                       view=number("view", int) if arg("view") else None)
+        compose = flag("compose")
         # the launch arguments go into a file of node-named sections after the configuration,
         # exactly as ./hopper run passes them (a parameters dict would land under /**, which
         # the configuration's node sections beat)
@@ -39,12 +54,14 @@ def generate_launch_description():  # noqa: ANN201 - launch API
         (name, cmd), *_ = node_commands(Path(params), workdir=workdir, compose=compose,
                                         **options)
         files = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--params-file"]
-        if compose:
-            return [Node(package="hopper_bringup", executable="graph", parameters=files,
-                         arguments=cmd[1:cmd.index("--ros-args")], output="screen")]
         specs = node_specs(params, **options)
-        return [Node(package=s["package"], executable=s["executable"], name=s["name"],
-                     parameters=files, output="screen") for s in specs]
+        nodes = [Node(package=s["package"], executable=s["executable"], name=s["name"],
+                      parameters=files, output="screen")
+                 for s in specs if not compose or s["name"] == "view"]
+        if compose:
+            nodes.insert(0, Node(package="hopper_bringup", executable="graph", parameters=files,
+                                 arguments=cmd[1:cmd.index("--ros-args")], output="screen"))
+        return nodes
 
     return LaunchDescription([
         DeclareLaunchArgument("controller", default_value="paper",
@@ -66,5 +83,8 @@ def generate_launch_description():  # noqa: ANN201 - launch API
         DeclareLaunchArgument("compose", default_value="false",
                               description="true: the simulator's nodes in one process "
                               "(ros2 run hopper_bringup graph)"),
+        DeclareLaunchArgument("view", default_value="",
+                              description="a port: the Foxglove live view (ros2 run hopper_bag "
+                              "view) on it; empty: none"),
         OpaqueFunction(function=nodes),
     ])

@@ -6,9 +6,12 @@ from builtin_interfaces.msg import Time
 from hopper_msgs.msg import HopperState, LegSensors, PhaseEvent
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Header
+from geometry_msgs.msg import Point
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
 
 from hopper_control.estimator import EstimatorConfig, PhaseEstimator
+from hopper_control.figure import Decimator, LegFigure, Part
 from hopper_sim.graph_loop import HotPublisher
 from hopper_sim.node_params import (ParameterError, declare, declare_lease, declare_model, fail,
                                     spin, stream_qos)
@@ -26,9 +29,16 @@ class Estimator(Node):
                 min_dwell=declare(self, "min_dwell", 0.02, "shortest phase [s]", 0.0, 1.0),
                 z_noise=declare(self, "z_noise", 10e-6, "z measurement sigma [m]", 1e-9, 0.1))
             lease = declare_lease(self)
-        except ParameterError as exc:
+            rate = declare(self, "marker_rate", 30.0, "markers of the leg on /hopper/markers "
+                           "per second of sample time, while somebody listens (0: off)",
+                           0.0, 120.0)
+            self.figure = LegFigure(params.l0)
+            self.markers_due = Decimator(rate)
+        except (ParameterError, ValueError) as exc:
             fail(self, exc)
         self.core = PhaseEstimator(params, cfg)
+        self.frame = declare(self, "marker_frame", "world", "fixed frame of the markers")
+        self.pub_markers = self.create_publisher(MarkerArray, "/hopper/markers", 10)
         # both offer liveliness: a lockstep plant watches this process through /hopper/events
         self.pub_state = HotPublisher(self.create_publisher(HopperState, "/hopper/state",
                                                             stream_qos(lease)))
@@ -56,6 +66,30 @@ class Estimator(Node):
             self.pub_event.publish(ev)
         self.pub_state.publish(STATE.encode(sec, nanosec, frame, int(est.phase), est.z, est.zdot,
                                             est.p, est.pdot, est.hop))
+        if self.markers_due.due(t) and self.pub_markers.get_subscription_count():
+            parts = self.figure.parts(est.z, est.p, stance=est.phase == HopperState.STANCE)
+            stamp = Time(sec=sec, nanosec=nanosec)
+            self.pub_markers.publish(MarkerArray(markers=[
+                _marker(i, part, Header(stamp=stamp, frame_id=self.frame))
+                for i, part in enumerate(parts)]))
+
+
+SHAPES = {"box": Marker.CUBE, "cylinder": Marker.CYLINDER, "helix": Marker.LINE_STRIP}
+
+
+def _marker(i: int, part: Part, header: Header) -> Marker:
+    """One part of the leg figure as a marker in the fixed frame (no TF needed)."""
+    m = Marker(header=header, ns="hopper", id=i, type=SHAPES[part.shape], action=Marker.ADD)
+    m.pose.orientation.w = 1.0
+    m.color = ColorRGBA(r=part.rgba[0], g=part.rgba[1], b=part.rgba[2], a=part.rgba[3])
+    if part.shape == "helix":
+        m.scale.x = 0.006  # line width
+        m.points = [Point(x=x, y=y, z=z) for x, y, z in part.points]
+    else:
+        m.pose.position.z = 0.5 * (part.bottom + part.top)
+        m.scale.x, m.scale.y = part.size
+        m.scale.z = max(part.top - part.bottom, 1e-4)
+    return m
 
 
 def main(args: list[str] | None = None) -> None:

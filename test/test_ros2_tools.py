@@ -1,0 +1,258 @@
+"""The graph through the ROS 2 command line tools as a ROS user drives it: ``ros2 run``,
+``ros2 launch``, ``ros2 node/topic/param/service/interface/pkg``. Real processes throughout.
+Skipped where no ``ros2`` is installed (``./hopper test`` installs it when HOPPER_ROS2_TOOLS
+names a directory with the tools' ``install.sh``)."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from graph_harness import EMULATED_BOARD, Graph
+from hopper_msgs.msg import HopSummary, LegSensors
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+pytestmark = pytest.mark.skipif(
+    shutil.which("ros2") is None,
+    reason="no ros2 command line tools (set HOPPER_ROS2_TOOLS to the directory of their "
+    "install.sh, or source a ROS 2 Jazzy install)")
+
+ROOT = Path(__file__).resolve().parents[1]
+LATCHED = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _config() -> str:
+    from hopper_bringup.cli import default_config
+
+    return str(default_config())
+
+
+class Tools:
+    """``ros2 ...`` on the graph's domain; long-running ones (run, launch) as sessions of their
+    own, stopped with SIGINT as a user's Ctrl-C stops them."""
+
+    def __init__(self, graph: Graph) -> None:
+        self.graph = graph
+        self.env = dict(graph.env)
+        self.running: list[tuple[str, subprocess.Popen, Path]] = []
+
+    def __call__(self, *args: str, timeout: float = 60.0, check: bool = True
+                 ) -> subprocess.CompletedProcess:
+        out = subprocess.run(["ros2", *args], env=self.env, capture_output=True, text=True,
+                             timeout=timeout)
+        if check:
+            assert out.returncode == 0, f"ros2 {' '.join(args)}: {out.stdout}{out.stderr}"
+        return out
+
+    def start(self, *args: str) -> subprocess.Popen:
+        log = self.graph.tmp / f"ros2-{len(self.running)}.log"
+        proc = subprocess.Popen(["ros2", *args], env=self.env, stdout=open(log, "wb"),
+                                stderr=subprocess.STDOUT, start_new_session=True)
+        self.running.append((" ".join(args), proc, log))
+        return proc
+
+    def stop(self, proc: subprocess.Popen, timeout: float = 20.0) -> int:
+        if proc.poll() is None:  # Ctrl-C: the terminal signals the whole process group
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        return proc.returncode
+
+    def log(self, proc: subprocess.Popen) -> str:
+        return next(p.read_text(errors="replace") for _a, q, p in self.running if q is proc)
+
+    def close(self) -> dict[str, int]:
+        codes = {a: self.stop(p) for a, p, _log in self.running}
+        self("daemon", "stop", check=False)  # the CLI's daemon for this domain
+        for _a, p, _log in self.running:  # nothing of a session outlives the test
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        return codes
+
+    def param(self, node: str, name: str) -> str:
+        out = self("param", "get", node, name).stdout.strip()
+        return out.split(" is: ", 1)[1] if " is: " in out else out
+
+    def wait_nodes(self, names: set[str], timeout: float = 60.0) -> set[str]:
+        end = time.monotonic() + timeout
+        seen: set[str] = set()
+        while time.monotonic() < end:
+            seen = set(self("node", "list", check=False).stdout.split())
+            if names <= seen:
+                break
+            time.sleep(0.5)
+        return seen
+
+
+@pytest.fixture
+def tools(graph):
+    t = Tools(graph)
+    yield t
+    t.codes = t.close()
+
+
+def _hops(graph: Graph, hops: list, n: int, timeout: float) -> bool:
+    return graph.spin_until(lambda: len(hops) >= n, timeout)
+
+
+def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_path):
+    cfg = _config()
+    bag = tmp_path / "bag"
+    runs = {
+        "plant": tools.start("run", "hopper_sim", "plant", "--ros-args", "--params-file", cfg,
+                             "-p", "timing_mode:=realtime"),
+        "estimator": tools.start("run", "hopper_control", "estimator", "--ros-args",
+                                 "--params-file", cfg),
+        "controller": tools.start("run", "hopper_control", "controller", "--ros-args",
+                                  "--params-file", cfg),
+        "recorder": tools.start("run", "hopper_bag", "recorder", "--ros-args",
+                                "--params-file", cfg, "-p", f"output:={bag}"),
+        "view": tools.start("run", "hopper_bag", "view", "--ros-args", "-p", "port:=0"),
+    }
+    seen = tools.wait_nodes({f"/{n}" for n in runs})
+    assert {f"/{n}" for n in runs} <= seen, seen
+    topics = tools("topic", "list", "-t").stdout
+    for topic, kind in [("/hopper/sensors", "hopper_msgs/msg/LegSensors"),
+                        ("/hopper/torque_command", "hopper_msgs/msg/TorqueCommand"),
+                        ("/hopper/state", "hopper_msgs/msg/HopperState"),
+                        ("/hopper/markers", "visualization_msgs/msg/MarkerArray")]:
+        assert f"{topic} [{kind}]" in topics, topics
+    # `ros2 topic hz` sees the sensor stream (it runs until stopped, as Ctrl-C stops it; the
+    # rate it prints is the wall-clock rate at which it kept up, so only its presence is checked)
+    hz_proc = tools.start("topic", "hz", "/hopper/sensors", "--window", "1000")
+    time.sleep(5)
+    tools.stop(hz_proc)
+    rates = [float(r) for r in re.findall(r"average rate: ([0-9.]+)", tools.log(hz_proc))]
+    assert rates and rates[-1] > 50, tools.log(hz_proc)
+    # a hop summary with `ros2 topic echo --once`: the hop that just ended (latched, depth 1)
+    hops = graph.collect(HopSummary, "/hopper/hop_summary", LATCHED)
+    assert _hops(graph, hops, 3, 30), "no hopping"
+    echoed = yaml.safe_load(tools("topic", "echo", "/hopper/hop_summary", "--once",
+                                  timeout=30).stdout.split("---")[0])
+    assert echoed["hop"] >= hops[-1].hop - 1, (echoed["hop"], [h.hop for h in hops])
+    # a gain set while hopping takes: a larger stance torque, a higher hop
+    assert float(tools.param("/controller", "taubar")) == pytest.approx(1.2)
+    before = sum(h.apex_height for h in hops[-2:]) / 2
+    assert "Set parameter successful" in tools("param", "set", "/controller", "taubar",
+                                               "1.6").stdout
+    graph.spin_until(lambda: False, 0.5)  # the hops that ended while the CLI ran
+    n = len(hops)
+    assert _hops(graph, hops, n + 5, 30)
+    after = sum(h.apex_height for h in hops[-2:]) / 2
+    assert after > before + 0.02, (before, after)
+    # a value out of its range is refused by name, and changes nothing
+    out = tools("param", "set", "/controller", "taubar", "99.0", check=False)
+    refused = out.stdout + out.stderr
+    assert "Setting parameter failed" in refused and "taubar" in refused, refused
+    assert float(tools.param("/controller", "taubar")) == pytest.approx(1.6)
+    # pause: the sample time stands still; unpause: it runs on; reset: it starts again
+    sensors = graph.collect(LegSensors, "/hopper/sensors")
+    assert "success=True" in tools("service", "call", "/plant/pause", "std_srvs/srv/SetBool",
+                                   "{data: true}").stdout
+    graph.spin_until(lambda: False, 1.0)
+    stamp = sensors[-1].header.stamp.sec + sensors[-1].header.stamp.nanosec * 1e-9
+    count = len(sensors)
+    graph.spin_until(lambda: False, 1.0)
+    assert len(sensors) == count, "a paused plant kept publishing"
+    tools("service", "call", "/plant/pause", "std_srvs/srv/SetBool", "{data: false}")
+    assert graph.spin_until(lambda: len(sensors) > count + 200, 20)
+    assert "success=True" in tools("service", "call", "/plant/reset",
+                                   "std_srvs/srv/Trigger").stdout
+    assert graph.spin_until(lambda: sensors[-1].header.stamp.sec < stamp - 1.0, 20), \
+        "the sample time did not start again"
+    for name, proc in runs.items():
+        assert tools.stop(proc) == 0, f"ros2 run {name}: {tools.log(proc)[-2000:]}"
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    assert counts["/hopper/sensors"] > 2000 and counts["/hopper/markers"] > 30, counts
+
+
+def test_ros2_launch_arguments_reach_their_nodes(graph, tools, tmp_path):
+    mine = tmp_path / "mine.yaml"
+    doc = yaml.safe_load(Path(_config()).read_text())
+    doc["controller"]["ros__parameters"]["kp"] = 95.0
+    mine.write_text(yaml.safe_dump(doc))
+    launch = tools.start("launch", "hopper_bringup", "hopper.launch.py", "controller:=raibert",
+                         "seed:=3", "duration:=2.5", f"params:={mine}")
+    assert {"/plant", "/estimator", "/controller"} <= tools.wait_nodes(
+        {"/plant", "/estimator", "/controller"}), tools.log(launch)
+    assert tools.param("/controller", "law") == "raibert"
+    assert tools.param("/plant", "seed") == "3"
+    assert float(tools.param("/plant", "run_until")) == 2.5
+    assert float(tools.param("/controller", "kp")) == 95.0  # the params file's own value
+    # the plant holds still after the duration: the last sample is at 2.5 s
+    sensors = graph.collect(LegSensors, "/hopper/sensors", QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    tools("service", "call", "/plant/reset", "std_srvs/srv/Trigger")
+    assert graph.spin_until(lambda: sensors and sensors[-1].header.stamp.sec >= 2, 60)
+    graph.spin_until(lambda: False, 2.0)
+    last = sensors[-1].header.stamp
+    assert last.sec + last.nanosec * 1e-9 == pytest.approx(2.5, abs=1e-3)
+    assert tools.stop(launch) == 0, tools.log(launch)[-3000:]
+
+
+def test_ros2_launch_the_hardware_driver_against_the_emulated_board(graph, tools, tmp_path):
+    link = tmp_path / "odrive"
+    emu = subprocess.Popen([sys.executable, "-m", "hopper_hw.emulator", *EMULATED_BOARD,
+                            "--params", _config(), "--link", str(link)], env=graph.env,
+                           stdout=open(tmp_path / "emulator.log", "wb"),
+                           stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        end = time.monotonic() + 30
+        while not link.exists() and time.monotonic() < end:
+            time.sleep(0.1)
+        assert link.exists(), (tmp_path / "emulator.log").read_text()
+        hops = graph.collect(HopSummary, "/hopper/hop_summary", LATCHED)
+        launch = tools.start("launch", "hopper_bringup", "hopper.launch.py", "plant:=hardware",
+                             f"port:={link}", "arm:=true")
+        assert "/driver" in tools.wait_nodes({"/driver"}), tools.log(launch)
+        assert tools.param("/driver", "port") == str(link)
+        assert tools.param("/driver", "arm_on_start") == "True"
+        assert _hops(graph, hops, 3, 60), tools.log(launch)[-3000:]
+        assert tools.stop(launch) == 0, tools.log(launch)[-3000:]
+    finally:
+        emu.send_signal(signal.SIGINT)
+        emu.wait(10)
+
+
+@pytest.mark.parametrize("args, says", [
+    (["controller:=bogus"], "controller = 'bogus': allowed: paper, raibert, height"),
+    (["plant:=real"], "plant = 'real': allowed: sim, hardware"),
+    (["seed:=abc"], "seed:='abc': an integer"),
+    (["arm:=yes"], "arm:='yes': true or false"),
+    (["params:=/nonexistent.yaml"], "no such file"),
+])
+def test_a_bad_launch_argument_is_refused_with_what_is_allowed(tools, args, says):
+    out = tools("launch", "hopper_bringup", "hopper.launch.py", *args, timeout=60, check=False)
+    assert out.returncode != 0
+    assert says in out.stdout + out.stderr, out.stdout + out.stderr
+
+
+def test_the_workspace_setup_alone_serves_ros2_interface_and_pkg():
+    """An environment hook of hopper_msgs puts the wheels' prefix on AMENT_PREFIX_PATH: after
+    `source install/setup.bash` in the venv, nothing else is needed."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("AMENT_", "COLCON_"))}
+    script = (f"source {ROOT}/install/setup.bash && ros2 interface show "
+              "hopper_msgs/msg/LegSensors && echo ==== && ros2 pkg list")
+    out = subprocess.run(["bash", "-c", script], env=env, capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    shown, pkgs = out.stdout.split("====")
+    assert "builtin_interfaces/Time stamp" in shown  # std_msgs/Header expanded: std_msgs found
+    assert {"hopper_msgs", "hopper_sim", "std_msgs", "rclpy"} <= set(pkgs.split())

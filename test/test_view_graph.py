@@ -1,0 +1,84 @@
+"""The live view: a Foxglove WebSocket client (the protocol spoken by hand, with `websockets`)
+connects to `ros2 run hopper_bag view`, subscribes, and decodes the CDR it is sent."""
+
+import json
+import socket
+import struct
+import time
+
+from graph_harness import Graph
+from hopper_msgs.msg import LegSensors
+from rclpy.serialization import deserialize_message
+from visualization_msgs.msg import MarkerArray
+from websockets.sync.client import connect
+
+SUBPROTOCOL = "foxglove.sdk.v1"  # the SDK server's name for the Foxglove WebSocket protocol
+MESSAGE_DATA = 0x01  # binary opcode: subscription id (u32), log time (u64), payload
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _connect(port: int, deadline: float):  # noqa: ANN202
+    while True:
+        try:
+            return connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL],
+                           open_timeout=2, max_size=None)
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+
+
+def _subscribers(g: Graph, topic: str) -> int:
+    return len([i for i in g.rcl().get_subscriptions_info_by_topic(topic)
+                if i.node_name == "view"])
+
+
+def test_a_foxglove_client_subscribes_and_decodes_the_contract_and_the_markers(graph):
+    from hopper_bringup.cli import default_config
+
+    cfg = str(default_config())
+    port = _free_port()
+    graph.start("hopper_sim", "plant", "--params-file", cfg, "-p", "timing_mode:=realtime")
+    graph.start("hopper_control", "estimator", "--params-file", cfg)
+    graph.start("hopper_control", "controller", "--params-file", cfg)
+    view = graph.start("hopper_bag", "view", "--params-file", cfg, "-p", f"port:={port}")
+    deadline = time.monotonic() + 60
+    with _connect(port, deadline) as ws:
+        channels = {}
+        while not {"/hopper/sensors", "/hopper/markers"} <= set(channels):
+            msg = json.loads(ws.recv(timeout=30))
+            if msg["op"] == "advertise":
+                channels.update({c["topic"]: c for c in msg["channels"]})
+        sensors, markers = channels["/hopper/sensors"], channels["/hopper/markers"]
+        assert sensors["encoding"] == "cdr" and sensors["schemaEncoding"] == "ros2msg"
+        assert sensors["schemaName"] == "hopper_msgs/msg/LegSensors"
+        assert "MSG: std_msgs/Header" in sensors["schema"]
+        assert markers["schemaName"] == "visualization_msgs/msg/MarkerArray"
+        # nobody views yet: the view has not subscribed on the ROS side
+        assert _subscribers(graph, "/hopper/sensors") == 0
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": 1, "channelId": sensors["id"]}, {"id": 2, "channelId": markers["id"]}]}))
+        got = {1: [], 2: []}
+        while (len(got[1]) < 200 or len(got[2]) < 5) and time.monotonic() < deadline:
+            frame = ws.recv(timeout=30)
+            if isinstance(frame, bytes) and frame[0] == MESSAGE_DATA:
+                sub, _log_time = struct.unpack_from("<IQ", frame, 1)
+                got[sub].append(frame[13:])
+        samples = [deserialize_message(b, LegSensors) for b in got[1]]
+        figures = [deserialize_message(b, MarkerArray) for b in got[2]]
+        assert len(samples) >= 200 and len(figures) >= 5
+        stamps = [s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 for s in samples]
+        assert all(b > a for a, b in zip(stamps, stamps[1:])), "samples out of order"
+        assert all(0.3 < s.body_height < 1.5 for s in samples)
+        for f in figures:
+            assert [m.ns for m in f.markers] == ["hopper"] * 6
+            assert {m.header.frame_id for m in f.markers} == {"world"}
+        assert _subscribers(graph, "/hopper/sensors") == 1
+    graph.spin_until(lambda: _subscribers(graph, "/hopper/sensors") == 0, 10)
+    assert _subscribers(graph, "/hopper/sensors") == 0, "the view kept listening"
+    assert graph.stop(view) == 0, view.stderr()

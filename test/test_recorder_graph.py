@@ -211,7 +211,15 @@ def test_a_stalled_recorder_holds_the_lockstep_plant_and_loses_nothing(tmp_path)
         assert g.spin_until(lambda: sim_t() >= 1.0, timeout=120)
         os.killpg(rec.popen.pid, signal.SIGSTOP)
         t_frozen = sim_t()
-        g.spin_until(lambda: False, timeout=1.5)  # ~2,000 lockstep steps if nothing held
+
+        def holds() -> int:
+            return max([int(kv.value) for d in diags for s in d.status
+                        if s.name == "hopper/plant" for kv in s.values
+                        if kv.key == "recorder_holds"] or [0])
+
+        # frozen until the plant says it holds (its 1 Hz report), however slow the machine
+        assert g.spin_until(lambda: holds() >= 1, timeout=60), "the plant never held"
+        g.spin_until(lambda: False, timeout=1.0)  # held: sample time stands still
         t_thawed = sim_t()
         os.killpg(rec.popen.pid, signal.SIGCONT)
         assert t_thawed - t_frozen < 0.25 + 0.15, (t_frozen, t_thawed)

@@ -135,11 +135,18 @@ def test_estimator_killed_and_restarted(tmp_path):
         # liveliness lease expires, then runs on with zero torque
         assert g.spin_until(lambda: _t(sensors[-1]) > t_kill + 0.3, timeout=30)
         assert time.monotonic() - wall_kill < LEASE + 2.0
-        g.spin_until(lambda: False, timeout=0.5)  # what was on its way arrives
-        t_cmd = max(_t(c) for c in commands)  # the last sample the controller answered
-        assert t_cmd >= t_kill - 0.005
-        degraded = [m for m in sensors if _t(m) > t_cmd + 0.0015]
+        # read from the sensor stream itself (the commands reach this process on their own
+        # topic, in their own time): the samples with torque end, and every one after is
+        # zero torque; each of the last ones with torque answers a command the controller sent
+        after = [m for m in sensors if _t(m) >= t_kill - 0.005]
+        pushed = [i for i, m in enumerate(after) if m.motor_torque != 0.0]
+        assert pushed, "no answered sample after the kill: t_kill was not a lower bound"
+        degraded = after[pushed[-1] + 1:]
         assert len(degraded) > 100 and all(m.motor_torque == 0.0 for m in degraded)
+        t_answered = _t(after[pushed[-1]]) - 0.001  # a sample reports the torque of the
+        # period before it, the command stamped with the previous sample
+        assert g.spin_until(lambda: max(_t(c) for c in commands) >= t_answered - 1e-6, 30), \
+            "a sample carried torque that no command gave"
         g.start("hopper_control", "estimator", "--params-file", cfg)
         t_restart = _t(truth[-1])
         assert g.spin_until(lambda: _t(truth[-1]) > t_restart + 10.0, timeout=180)

@@ -10,7 +10,6 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -138,14 +137,14 @@ def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_p
     tools.stop(hz_proc)
     rates = [float(r) for r in re.findall(r"average rate: ([0-9.]+)", tools.log(hz_proc))]
     assert rates and rates[-1] > 50, tools.log(hz_proc)
-    # the next hop with `ros2 topic echo --once` and a volatile reader (a plain one gets the
-    # latched history first, oldest first)
+    # `ros2 topic echo --once`: the hop that just ended (latched, the last one only)
     hops = graph.collect(HopSummary, "/hopper/hop_summary", LATCHED)
     assert _hops(graph, hops, 3, 30), "no hopping"
+    graph.spin_until(lambda: False, 0.5)
+    newest = hops[-1].hop
     echoed = yaml.safe_load(tools("topic", "echo", "/hopper/hop_summary", "--once",
-                                  "--qos-durability", "volatile", "--qos-reliability",
-                                  "reliable", timeout=30).stdout.split("---")[0])
-    assert echoed["hop"] >= hops[-1].hop, (echoed["hop"], [h.hop for h in hops])
+                                  timeout=30).stdout.split("---")[0])
+    assert echoed["hop"] >= newest, (echoed["hop"], [h.hop for h in hops])
     # a gain set while hopping takes: a larger stance torque, a higher hop
     assert float(tools.param("/controller", "taubar")) == pytest.approx(1.2)
     before = sum(h.apex_height for h in hops[-2:]) / 2
@@ -211,15 +210,13 @@ def test_ros2_launch_arguments_reach_their_nodes(graph, tools, tmp_path):
 
 def test_ros2_launch_the_hardware_driver_against_the_emulated_board(graph, tools, tmp_path):
     link = tmp_path / "odrive"
-    emu = subprocess.Popen([sys.executable, "-m", "hopper_hw.emulator", *EMULATED_BOARD,
-                            "--params", _config(), "--link", str(link)], env=graph.env,
-                           stdout=open(tmp_path / "emulator.log", "wb"),
-                           stderr=subprocess.STDOUT, start_new_session=True)
+    emu = tools.start("run", "hopper_hw", "emulator", *EMULATED_BOARD, "--params", _config(),
+                      "--link", str(link))
     try:
         end = time.monotonic() + 30
         while not link.exists() and time.monotonic() < end:
             time.sleep(0.1)
-        assert link.exists(), (tmp_path / "emulator.log").read_text()
+        assert link.exists(), tools.log(emu)
         hops = graph.collect(HopSummary, "/hopper/hop_summary", LATCHED)
         launch = tools.start("launch", "hopper_bringup", "hopper.launch.py", "plant:=hardware",
                              f"port:={link}", "arm:=true")
@@ -229,8 +226,20 @@ def test_ros2_launch_the_hardware_driver_against_the_emulated_board(graph, tools
         assert _hops(graph, hops, 3, 60), tools.log(launch)[-3000:]
         assert tools.stop(launch) == 0, tools.log(launch)[-3000:]
     finally:
-        emu.send_signal(signal.SIGINT)
-        emu.wait(10)
+        assert tools.stop(emu) == 0, tools.log(emu)
+    assert not link.exists()  # the emulator removes its link as it exits
+
+
+def test_ros2_launch_composed(graph, tools):
+    launch = tools.start("launch", "hopper_bringup", "hopper.launch.py", "compose:=true",
+                         "duration:=1.5", "seed:=4")
+    names = {"/plant", "/estimator", "/controller"}
+    assert names <= tools.wait_nodes(names), tools.log(launch)
+    assert tools.param("/plant", "seed") == "4"
+    info = tools("node", "info", "/estimator").stdout
+    assert "/hopper/sensors: hopper_msgs/msg/LegSensors" in info, info
+    assert tools.stop(launch) == 0, tools.log(launch)[-3000:]
+    assert "graph" in tools.log(launch)  # one process: ros2 run hopper_bringup graph
 
 
 @pytest.mark.parametrize("args, says", [

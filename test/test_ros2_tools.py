@@ -36,7 +36,7 @@ def _config() -> str:
 
 
 class Tools:
-    """``ros2 ...`` on the graph's domain; long-running ones (run, launch) as sessions of their
+    """``ros2 ...`` on the graph's domain; long-running ones (run, launch) in process groups of their
     own, stopped with SIGINT as a user's Ctrl-C stops them."""
 
     def __init__(self, graph: Graph) -> None:
@@ -75,7 +75,7 @@ class Tools:
     def close(self) -> dict[str, int]:
         codes = {a: self.stop(p) for a, p, _log in self.running}
         self("daemon", "stop", check=False)  # the CLI's daemon for this domain
-        for _a, p, _log in self.running:  # nothing of a session outlives the test
+        for _a, p, _log in self.running:  # nothing of a group outlives the test
             try:
                 os.killpg(p.pid, signal.SIGKILL)
             except ProcessLookupError:

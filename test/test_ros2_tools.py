@@ -36,8 +36,8 @@ def _config() -> str:
 
 
 class Tools:
-    """``ros2 ...`` on the graph's domain; long-running ones (run, launch) in process groups of their
-    own, stopped with SIGINT as a user's Ctrl-C stops them."""
+    """``ros2 ...`` on the graph's domain; long-running ones (run, launch) in process groups
+    of their own, stopped with SIGINT as a user's Ctrl-C stops them."""
 
     def __init__(self, graph: Graph) -> None:
         self.graph = graph

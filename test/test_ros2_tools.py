@@ -137,14 +137,16 @@ def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_p
     tools.stop(hz_proc)
     rates = [float(r) for r in re.findall(r"average rate: ([0-9.]+)", tools.log(hz_proc))]
     assert rates and rates[-1] > 50, tools.log(hz_proc)
-    # `ros2 topic echo --once`: the hop that just ended (latched, the last one only)
+    # the next hop with `ros2 topic echo --once` and a volatile reader (a plain one gets the
+    # latched history first, oldest first: docs/limitations.md)
     hops = graph.collect(HopSummary, "/hopper/hop_summary", LATCHED)
     assert _hops(graph, hops, 3, 30), "no hopping"
     graph.spin_until(lambda: False, 0.5)
     newest = hops[-1].hop
     echoed = yaml.safe_load(tools("topic", "echo", "/hopper/hop_summary", "--once",
-                                  timeout=30).stdout.split("---")[0])
-    assert echoed["hop"] >= newest, (echoed["hop"], [h.hop for h in hops])
+                                  "--qos-durability", "volatile", "--qos-reliability",
+                                  "reliable", timeout=30).stdout.split("---")[0])
+    assert echoed["hop"] > newest, (echoed["hop"], [h.hop for h in hops])
     # a gain set while hopping takes: a larger stance torque, a higher hop
     assert float(tools.param("/controller", "taubar")) == pytest.approx(1.2)
     before = sum(h.apex_height for h in hops[-2:]) / 2

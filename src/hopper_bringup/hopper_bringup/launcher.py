@@ -84,14 +84,13 @@ def executable(pkg: str, exe: str) -> Path:
 def node_specs(params_file: str | Path, controller: str, seed: int,
                record: str | Path | None = None, duration: float = 0.0, plant: str = "sim",
                port: str | None = None, arm: bool = False, cpus: str = "auto",
-               view: int | None = None, listener: bool = False) -> list[dict]:
+               view: int | None = None) -> list[dict]:
     """The graph: package, executable, node name and parameters (files and overrides) of every
     node. ``./hopper run`` and ``launch/hopper.launch.py`` both build from this. With
     ``plant="hardware"`` the hardware driver takes the simulator's place; the estimator and the
     controller are the same nodes with the same parameters. ``cpus``: see :func:`placement`.
     ``view``: a port for the Foxglove live view (``ros2 run hopper_bag view``; 0: a free one),
-    or None for no view. ``listener``: the caller reads /hopper/hop_summary (the launcher's
-    table): the plant waits for it, and for a recorder, before its first step."""
+    or None for no view."""
     from hopper_control.laws import LAWS
 
     if controller not in LAWS:
@@ -119,8 +118,6 @@ def node_specs(params_file: str | Path, controller: str, seed: int,
                 overrides["run_until"] = float(duration)
             if record:
                 overrides["wait_for_subscribers"] = 2  # estimator and recorder
-            if listener or record:
-                overrides["wait_for_hop_readers"] = int(listener) + int(bool(record))
         if exe == "controller":
             overrides["law"] = controller
         specs.append({"package": pkg, "executable": exe, "name": exe,
@@ -152,13 +149,12 @@ def node_commands(params_file: Path, controller: str, seed: int, workdir: Path,
                   record: str | Path | None = None, duration: float = 0.0,
                   plant: str = "sim", port: str | None = None, arm: bool = False,
                   cpus: str = "auto", compose: bool = False,
-                  view: int | None = None, listener: bool = False
-                  ) -> list[tuple[str, list[str]]]:
+                  view: int | None = None) -> list[tuple[str, list[str]]]:
     """The processes of the graph as ``ros2 run`` would start them: the configuration file,
     then a file with the command line's overrides (written into ``workdir``). With ``compose``
     one process, ``ros2 run hopper_bringup graph``, holds every node but the live view."""
     specs = node_specs(params_file, controller, seed, record, duration, plant, port, arm, cpus,
-                       view, listener)
+                       view)
     extra = write_overrides(workdir, {s["name"]: s["parameters"][1] for s in specs})
     files = ["--ros-args", "--params-file", str(params_file), "--params-file", str(extra)]
     alone = [s for s in specs if not compose or s["name"] == "view"]
@@ -215,8 +211,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     for name, cmd in node_commands(cfg, args.controller, args.seed, logdir, record,
                                    args.duration if args.plant == "sim" else 0.0, args.plant,
-                                   args.port, args.arm, args.cpus, args.compose, args.view,
-                                   listener=True):
+                                   args.port, args.arm, args.cpus, args.compose, args.view):
         log = open(logdir / f"{name}.log", "wb")
         procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
                                        start_new_session=True)

@@ -41,12 +41,11 @@ class Controller(Node):
         self.add_on_set_parameters_callback(self.on_set)
         self.pub_cmd = HotPublisher(self.create_publisher(TorqueCommand, "/hopper/torque_command",
                                                           stream_qos(lease)))
-        # latched, the last hop: a late joiner (`ros2 topic echo --once`) gets the hop that
-        # just ended (the launcher and a recorder are there before the first: the plant's
-        # wait_for_hop_readers); its liveliness lease tells a lockstep plant that this process
+        # latched history: a late joiner (the launcher, a recorder: a lockstep run is fast)
+        # still gets every hop; its liveliness lease tells a lockstep plant that this process
         # lives (hopper_sim.peers)
         self.pub_hop = self.create_publisher(HopSummary, "/hopper/hop_summary", QoSProfile(
-            depth=1, reliability=ReliabilityPolicy.RELIABLE,
+            depth=100, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL, **live_qos_policies(lease)))
         # the state stream is the hot path: served outside the executor (node_params.spin), as
         # CDR bytes (hopper_sim.wire); the cycle's events come from it too (hopper_control.cycle)

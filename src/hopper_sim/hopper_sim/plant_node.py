@@ -49,9 +49,6 @@ class Plant(Node):
             self.listeners = declare(self, "wait_for_subscribers", 1,
                                      "lockstep starts once this many nodes read /hopper/sensors "
                                      "(2 with a recorder)")
-            self.hop_readers = declare(self, "wait_for_hop_readers", 0,
-                                       "and once this many read /hopper/hop_summary (the "
-                                       "launcher's table, a recorder: no hop before they do)")
             self.run_until = declare(self, "run_until", 0.0, "stop stepping at this sim time "
                                      "and report it on /diagnostics [s] (0: run on)", 0.0, 1e9)
             lag = declare(self, "record_max_lag", 0.25, "lockstep: hold while the recorder is "
@@ -300,9 +297,7 @@ class Plant(Node):
     def graph_ready(self) -> bool:
         """Someone reads the samples and someone commands torque: the drop may begin."""
         return (self.pub_sensors.get_subscription_count() >= self.listeners
-                and self.count_publishers("/hopper/torque_command") > 0
-                and (not self.hop_readers
-                     or self.count_subscribers("/hopper/hop_summary") >= self.hop_readers))
+                and self.count_publishers("/hopper/torque_command") > 0)
 
     def realtime_tick(self) -> None:
         """Keep sim time on the wall clock: a late tick takes the steps it missed (counted)."""

@@ -15,6 +15,14 @@ ALLOWED = sorted(os.sched_getaffinity(0))
 TWO = pytest.mark.skipif(len(ALLOWED) < 2, reason="needs two CPUs")
 
 
+def _wait_for_log(p, text: str, timeout: float = 30.0) -> None:  # noqa: ANN001
+    """Until the node's log says ``text`` (or it exits, or the timeout passes)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and text not in p.stderr():
+        assert p.popen.poll() is None, p.stderr()
+        time.sleep(0.1)
+
+
 def test_cpu_lists_read_like_taskset():
     first = ALLOWED[0]
     assert parse_cpus("") is None and parse_cpus("  ") is None
@@ -85,10 +93,7 @@ def test_a_nodes_cpus_parameter_pins_all_its_threads():
         extra = write_overrides(g.tmp, {"estimator": {"cpus": target}})
         p = g.start("hopper_control", "estimator", "--params-file", str(default_config()),
                     "--params-file", str(extra))
-        end = time.monotonic() + 30
-        while time.monotonic() < end and "pinned to CPU" not in p.stderr():
-            assert p.popen.poll() is None, p.stderr()
-            time.sleep(0.1)
+        _wait_for_log(p, "pinned to CPU")
         assert f"pinned to CPU {target}" in p.stderr()
         threads = len(os.listdir(f"/proc/{p.popen.pid}/task"))
         assert threads > 3  # the interpreter's and the DDS library's threads
@@ -155,10 +160,7 @@ def test_a_nodes_rt_priority_puts_all_its_threads_on_sched_fifo():
         extra = write_overrides(g.tmp, {"estimator": {"rt_priority": 7}})
         p = g.start("hopper_control", "estimator", "--params-file", str(default_config()),
                     "--params-file", str(extra))
-        end = time.monotonic() + 30
-        while time.monotonic() < end and "SCHED_FIFO priority" not in p.stderr():
-            assert p.popen.poll() is None, p.stderr()
-            time.sleep(0.1)
+        _wait_for_log(p, "SCHED_FIFO priority")
         assert "SCHED_FIFO priority 7" in p.stderr()
         assert _policies(p.popen.pid) == {os.SCHED_FIFO}
         bad = g.start("hopper_control", "controller", "--params-file", str(default_config()),

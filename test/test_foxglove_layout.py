@@ -1,9 +1,9 @@
 """The committed Foxglove layout is the one the code builds, and it plots fields that exist."""
 
-import importlib
 from pathlib import Path
 
 from hopper_bag.layout import PHASE, PLOTS, layout_json
+from hopper_bag.msgdef import msg_class
 from hopper_bag.recorder_node import DEFAULT_TOPICS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -20,7 +20,5 @@ def test_every_plotted_field_is_a_field_of_a_recorded_topic():
     paths = [p for _title, series in PLOTS for p, _label in series] + [PHASE[0]]
     for path in paths:
         topic, field = path.split(".")
-        pkg, kind, name = types[topic].split("/")
-        msg = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
-        assert field in msg.get_fields_and_field_types(), path
+        assert field in msg_class(types[topic]).get_fields_and_field_types(), path
     assert '"/hopper/markers"' in layout_json() and "/hopper/markers" in types

@@ -13,6 +13,14 @@ PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "in
 SEPARATOR = "=" * 80
 
 
+def msg_class(type_name: str):  # noqa: ANN201
+    """The Python class of an installed message type ``pkg/msg/Name``."""
+    import importlib
+
+    pkg, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
 def _share(pkg: str) -> Path:
     """Share directory of an interface package: the ament index, else this interpreter's prefix
     (where the ROS wheels install theirs)."""

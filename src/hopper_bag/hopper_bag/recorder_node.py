@@ -12,6 +12,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
+from hopper_bag.msgdef import msg_class
 from hopper_bag.writer import BagWriter, qos_dict
 from hopper_sim.node_params import declare_lease, spin, watch_qos
 
@@ -30,13 +31,6 @@ DEFAULT_TOPICS = [
 ]
 LATCHED = {"/hopper/plant_info", "/hopper/hop_summary"}
 PROGRESS_EVERY = 20  # sensor samples between progress reports (see hopper_sim.recorder_pace)
-
-
-def _msg_class(type_name: str):  # noqa: ANN202
-    import importlib
-
-    pkg, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 class Recorder(Node):
@@ -63,7 +57,7 @@ class Recorder(Node):
             self.bag.add_topic(topic, known[topic], [qos_dict(
                 durability="transient_local" if latched else "volatile", depth=1000)])
             self.hot_subscriptions.append(self.create_subscription(
-                _msg_class(known[topic]), topic,
+                msg_class(known[topic]), topic,
                 lambda data, topic=topic: self.on_message(topic, data), qos, raw=True))
         self.sensor_count = 0
         # a lockstep plant holds for a recorder that falls behind, for as long as it lives

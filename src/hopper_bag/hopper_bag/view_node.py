@@ -19,8 +19,8 @@ import foxglove
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from hopper_bag.msgdef import message_definition
-from hopper_bag.recorder_node import DEFAULT_TOPICS, LATCHED, _msg_class
+from hopper_bag.msgdef import message_definition, msg_class
+from hopper_bag.recorder_node import DEFAULT_TOPICS, LATCHED
 from hopper_sim.node_params import declare, spin
 
 DEFAULT_VIEW_TOPICS = [t for t, _ in DEFAULT_TOPICS if t != "/clock"]
@@ -50,7 +50,7 @@ class View(Node):
             topic, message_encoding="cdr", schema=foxglove.Schema(
                 name=known[topic], encoding="ros2msg",
                 data=message_definition(known[topic]).encode())) for topic in topics}
-        self.types = {topic: _msg_class(known[topic]) for topic in topics}
+        self.types = {topic: msg_class(known[topic]) for topic in topics}
         self.subscriptions_by_topic: dict = {}
         self.create_timer(0.1, self.follow_viewers)  # the executor's thread creates entities
         self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.server.port} "

@@ -64,27 +64,22 @@ def generate_launch_description():  # noqa: ANN201 - launch API
         return nodes
 
     return LaunchDescription([
-        DeclareLaunchArgument("controller", default_value="paper",
-                              description="paper | raibert | height"),
-        DeclareLaunchArgument("params", default_value="",
-                              description="one YAML for all nodes (default: embedded)"),
-        DeclareLaunchArgument("seed", default_value="1", description="sensor noise seed"),
-        DeclareLaunchArgument("plant", default_value="sim", description="sim | hardware"),
-        DeclareLaunchArgument("port", default_value="",
-                              description="hardware: serial port of the motor controller"),
-        DeclareLaunchArgument("arm", default_value="false",
-                              description="hardware: arm on the controller's first command"),
-        DeclareLaunchArgument("duration", default_value="0",
-                              description="the plant holds still after this many simulated "
-                              "seconds (0: runs on)"),
-        DeclareLaunchArgument("cpus", default_value="auto",
-                              description="auto | none | a CPU list for the control chain "
-                              "(see ./hopper run --cpus)"),
-        DeclareLaunchArgument("compose", default_value="false",
-                              description="true: the simulator's nodes in one process "
-                              "(ros2 run hopper_bringup graph)"),
-        DeclareLaunchArgument("view", default_value="",
-                              description="a port: the Foxglove live view (ros2 run hopper_bag "
-                              "view) on it; empty: none"),
+        *(DeclareLaunchArgument(name, default_value=default, description=text)
+          for name, default, text in ARGUMENTS),
         OpaqueFunction(function=nodes),
     ])
+
+
+ARGUMENTS = [  # name, default, description
+    ("controller", "paper", "paper | raibert | height"),
+    ("params", "", "one YAML for all nodes (default: embedded)"),
+    ("seed", "1", "sensor noise seed"),
+    ("plant", "sim", "sim | hardware"),
+    ("port", "", "hardware: serial port of the motor controller"),
+    ("arm", "false", "hardware: arm on the controller's first command"),
+    ("duration", "0", "the plant holds still after this many simulated seconds (0: runs on)"),
+    ("cpus", "auto", "auto | none | a CPU list for the control chain (see ./hopper run --cpus)"),
+    ("compose", "false", "true: the simulator's nodes in one process "
+     "(ros2 run hopper_bringup graph)"),
+    ("view", "", "a port: the Foxglove live view (ros2 run hopper_bag view) on it; empty: none"),
+]

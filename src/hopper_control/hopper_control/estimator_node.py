@@ -68,10 +68,9 @@ class Estimator(Node):
                                             est.p, est.pdot, est.hop))
         if self.markers_due.due(t) and self.pub_markers.get_subscription_count():
             parts = self.figure.parts(est.z, est.p, stance=est.phase == HopperState.STANCE)
-            stamp = Time(sec=sec, nanosec=nanosec)
+            header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=self.frame)
             self.pub_markers.publish(MarkerArray(markers=[
-                _marker(i, part, Header(stamp=stamp, frame_id=self.frame))
-                for i, part in enumerate(parts)]))
+                _marker(i, part, header) for i, part in enumerate(parts)]))
 
 
 SHAPES = {"box": Marker.CUBE, "cylinder": Marker.CYLINDER, "helix": Marker.LINE_STRIP}

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 import yaml
 from graph_harness import EMULATED_BOARD, Graph
+from diagnostic_msgs.msg import DiagnosticArray
 from hopper_msgs.msg import HopSummary, LegSensors
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -199,14 +200,19 @@ def test_ros2_launch_arguments_reach_their_nodes(graph, tools, tmp_path):
     assert tools.param("/plant", "seed") == "3"
     assert float(tools.param("/plant", "run_until")) == 2.5
     assert float(tools.param("/controller", "kp")) == 95.0  # the params file's own value
-    # the plant holds still after the duration: the last sample is at 2.5 s
-    sensors = graph.collect(LegSensors, "/hopper/sensors", QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE))
-    tools("service", "call", "/plant/reset", "std_srvs/srv/Trigger")
-    assert graph.spin_until(lambda: sensors and sensors[-1].header.stamp.sec >= 2, 60)
-    graph.spin_until(lambda: False, 2.0)
-    last = sensors[-1].header.stamp
-    assert last.sec + last.nanosec * 1e-9 == pytest.approx(2.5, abs=1e-3)
+    # the plant holds still after the duration: its reports say 2.5 s of sample time, and
+    # keep saying it (read on its 1 Hz /diagnostics: a lockstep run may be over before this
+    # process's reader of the 1 kHz stream is matched)
+    diags = graph.collect(DiagnosticArray, "/diagnostics")
+
+    def sim_times() -> list[str]:
+        return [kv.value for d in diags for st in d.status if st.name == "hopper/plant"
+                for kv in st.values if kv.key == "sim_time"]
+
+    assert graph.spin_until(lambda: "2.500000" in sim_times(), 60), sim_times()
+    n = len(sim_times())
+    assert graph.spin_until(lambda: len(sim_times()) >= n + 2, 10)
+    assert set(sim_times()[n - 1:]) == {"2.500000"}, sim_times()
     assert tools.stop(launch) == 0, tools.log(launch)[-3000:]
 
 

@@ -135,7 +135,7 @@ def test_estimator_killed_and_restarted(tmp_path):
         # liveliness lease expires, then runs on with zero torque
         # (this process may lag the graph by seconds on a busy machine: wait for the degraded
         # samples themselves, not for a sample time past the kill)
-        assert g.spin_until(lambda: _t(sensors[-1]) > t_kill + 0.3 and len(sensors) > 101
+        assert g.spin_until(lambda: len(sensors) > 101 and _t(sensors[-1]) > t_kill + 0.3
                             and all(m.motor_torque == 0.0 for m in sensors[-101:]), timeout=30)
         assert time.monotonic() - wall_kill < LEASE + 2.0
         # read from the sensor stream itself (the commands reach this process on their own

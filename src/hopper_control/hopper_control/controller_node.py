@@ -81,7 +81,8 @@ class Controller(Node):
         sample's cycle event (if any) acts first, as the estimator publishes it first."""
         sec, nanosec, frame, phase, z, zdot, p, pdot, hop = STATE.decode(data)
         t = sec + nanosec * 1e-9
-        if t == self.t_last and self.last_state is not None:  # answered already
+        if t == self.t_last and self.last_state is not None:  # sent again: the same answer
+            self.pub_cmd.publish(self.last_cmd)
             return
         self.last_state = time.monotonic()
         self.t_last = t
@@ -92,7 +93,8 @@ class Controller(Node):
             if done is not None:
                 self.publish_hop(done, sec, nanosec, frame)
         tau = self.core.torque(Phase(phase), p, pdot)
-        self.pub_cmd.publish(COMMAND.encode(sec, nanosec, frame, tau))
+        self.last_cmd = COMMAND.encode(sec, nanosec, frame, tau)
+        self.pub_cmd.publish(self.last_cmd)
         self.ledger.sample(t, Phase(phase), tau, pdot)
 
     def publish_hop(self, h, sec: int, nanosec: int, frame: bytes) -> None:  # noqa: ANN001

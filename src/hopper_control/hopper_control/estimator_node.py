@@ -53,7 +53,8 @@ class Estimator(Node):
         sample's stamp and frame."""
         sec, nanosec, frame, z, p, _omega, _leg, torque, _commanded = SENSORS.decode(data)
         t = sec + nanosec * 1e-9
-        if t == self.core.t_prev:  # sent again for a reader that joined late: answered
+        if t == self.core.t_prev:  # sent again (hopper_sim.plant_node): the same answer again
+            self.pub_state.publish(self.last_state)
             return
         if self.core.t_prev is not None and t < self.core.t_prev:
             self.get_logger().warning("sensor time went backwards: estimator reset")
@@ -64,8 +65,9 @@ class Estimator(Node):
                             actuator_velocity=e.pdot)
             ev.header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame.decode())
             self.pub_event.publish(ev)
-        self.pub_state.publish(STATE.encode(sec, nanosec, frame, int(est.phase), est.z, est.zdot,
-                                            est.p, est.pdot, est.hop))
+        self.last_state = STATE.encode(sec, nanosec, frame, int(est.phase), est.z, est.zdot,
+                                       est.p, est.pdot, est.hop)
+        self.pub_state.publish(self.last_state)
         if self.markers_due.due(t) and self.pub_markers.get_subscription_count():
             parts = self.figure.parts(est.z, est.p, stance=est.phase == HopperState.STANCE)
             header = Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=self.frame)

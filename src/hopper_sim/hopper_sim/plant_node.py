@@ -86,6 +86,7 @@ class Plant(Node):
         # realtime the 1 kHz tick and the command both go through the same loop, which cut the
         # share of commands later than one period from 29 % to 5 % here (bench_graph.py)
         self.hot_subscriptions = [cmd_sub]
+        self.cmd_sub = cmd_sub
         self.progress_sub = None
         # lockstep waits for its peers as long as they live (hopper_sim.peers): liveliness is
         # read on a low-rate topic of each (whose writer offers the lease), and a recorder's
@@ -118,7 +119,8 @@ class Plant(Node):
         self.sensors.reset()
         self.cmd, self.cmd_t = 0.0, -math.inf
         self.pending: float | None = None  # lockstep: the answer that came while paused
-        self.sample, self.readers = b"", 0  # the last sample's bytes, and its readers then
+        # the last sample's bytes, its readers and the command writers matched when it went out
+        self.sample, self.readers, self.writers = b"", 0, 0
         self.started = False
         self.degraded = False
         self.finished = False
@@ -146,6 +148,7 @@ class Plant(Node):
                                         float(self.sim.y[5]))
         self.pub_sensors.publish(self.sample)
         self.readers = self.pub_sensors.get_subscription_count()
+        self.writers = self.cmd_sub.get_publisher_count()
         self.waiting_since = time.monotonic()
         self.gate.sample_sent(ns, self.waiting_since)
         # the rest only to those who listen (a late subscriber is matched, then served): with
@@ -276,13 +279,16 @@ class Plant(Node):
         if now - self.waiting_since < LOOK_AFTER:  # the answer is usually on its way
             return
         readers = self.pub_sensors.get_subscription_count()
-        if readers > self.readers:
+        writers = self.cmd_sub.get_publisher_count()
+        if readers > self.readers or writers > self.writers:
             # a reader matched after the sample went out (an estimator started after someone
-            # else listened): it missed the sample, so the sample goes out again, the same
-            # bytes; those who had it drop a sample they already answered
+            # else listened), or the command reader matched its writer after the answer was
+            # sent: one side missed a message, so the sample goes out again, the same bytes;
+            # the estimator and the controller answer a sample they already answered again,
+            # with the same bytes (a second answer to the current sample is counted stale)
             self.pub_sensors.publish(self.sample)
             self.counts["samples_sent_again"] += 1
-        self.readers = readers
+        self.readers, self.writers = readers, writers
         lost = [peer.name for peer in (self.controller, self.estimator) if self.gone(peer)]
         if lost:
             self.counts["timeouts"] += 1

@@ -15,9 +15,9 @@ import numpy as np
 
 from hopper_sim.batch import simulate_batch
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw
+from hopper_sim.law_config import LawConfig
 from hopper_sim.model import State
 from hopper_sim.params import HopperParams
-from hopper_sim.simulate import PaperGains
 
 TARGET = 25_000.0  # simulated s per wall s over a sweep, on this 2-core machine
 
@@ -25,7 +25,7 @@ TARGET = 25_000.0  # simulated s per wall s over a sweep, on this 2-core machine
 def main() -> None:
     n_axis = int(sys.argv[1]) if len(sys.argv) > 1 else 16
     duration = float(sys.argv[2]) if len(sys.argv) > 2 else 30.0
-    prm, g = HopperParams(), PaperGains()
+    prm, g = HopperParams(), LawConfig(taubar=1.0)
     x0 = State(0.70, 0.0, prm.p_min, 0.0)
     laws = [TorqueLaw.paper(prm, tb, kp, g.kd, p_ref=prm.p_min)
             for tb in np.linspace(0.9, 1.6, n_axis) for kp in np.linspace(40.0, 160.0, n_axis)]

@@ -18,8 +18,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
 
-from graph_harness import Graph  # noqa: E402
-from test_hardware_graph import _diag, _driver_graph, _emulator, _states, _stop  # noqa: E402
+from graph_harness import Graph
+from test_hardware_graph import _diag, _driver_graph, _emulator, _states, _stop
 
 
 def raw_rate(link: Path, seconds: float) -> float:

@@ -24,12 +24,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from graph_harness import Graph, unique_domain  # noqa: E402
-from ring import ring_rate  # noqa: E402
+from graph_harness import Graph, unique_domain
+from ring import ring_rate
 
 
 def _graph(plant_overrides: dict, cpus: str = "", composed: bool = False, rt: int = 0):
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
     from hopper_bringup.launcher import write_overrides
 
     cfg = str(default_config())

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
-from graph_harness import executable, unique_domain  # noqa: E402
+from graph_harness import executable, unique_domain
 
 PUBLISHER = textwrap.dedent("""
     import sys, time, rclpy

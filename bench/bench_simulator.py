@@ -9,16 +9,16 @@ from __future__ import annotations
 import time
 
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw
+from hopper_sim.law_config import LawConfig
 from hopper_sim.model import State
 from hopper_sim.params import HopperParams
 from hopper_sim.reference import paper_torque, simulate_reference
-from hopper_sim.simulate import PaperGains
 
 DURATION = 60.0
 
 
 def main() -> None:
-    prm, g = HopperParams(), PaperGains()
+    prm, g = HopperParams(), LawConfig(taubar=1.0)
     x0 = State(0.70, 0.0, prm.p_min, 0.0)
     t_ref = float("inf")
     for _ in range(2):  # best of 2 for the baseline too: both sides get the quiet moment

@@ -1,6 +1,6 @@
 """Transport baseline: a ring of N rclpy processes passing std_msgs/Float64 (RELIABLE, depth 10).
 
-Each member is served by the same loop as the hopper's nodes (``graph_loop.HotLoop``: one
+Each member is served by the same loop as the hopper's nodes (``hopper_runtime.loop.HotLoop``: one
 reused wait set instead of ``spin_once`` per message), so the ratio of the graph to this ring is
 the cost of the hopper's own work and messages, not of the executor.
 
@@ -25,7 +25,7 @@ def member(i: int, n: int, seconds: float, cpus: str = "") -> None:
     rclpy.init()
     node = rclpy.create_node(f"ring_{i}")
     if cpus:
-        from hopper_sim.node_params import parse_cpus, pin_process
+        from hopper_runtime.sched import parse_cpus, pin_process
 
         pin_process(parse_cpus(cpus))
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -43,7 +43,7 @@ def member(i: int, n: int, seconds: float, cpus: str = "") -> None:
 
     from rclpy.executors import SingleThreadedExecutor
 
-    from hopper_sim.graph_loop import HotLoop
+    from hopper_runtime.loop import HotLoop
 
     node.hot_subscriptions = [node.create_subscription(Float64, f"/ring/m{i}", on_msg, qos)]
     stop: list[int] = []

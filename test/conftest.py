@@ -5,7 +5,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from graph_harness import Graph  # noqa: E402
+from graph_harness import Graph
 
 
 @pytest.fixture

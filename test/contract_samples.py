@@ -2,8 +2,14 @@
 
 import math
 
-from hopper_msgs.msg import (HopperState, HopSummary, LegSensors, PhaseEvent, PlantInfo,
-                             TorqueCommand)
+from hopper_msgs.msg import (
+    HopperState,
+    HopSummary,
+    LegSensors,
+    PhaseEvent,
+    PlantInfo,
+    TorqueCommand,
+)
 
 SAMPLES = {
     LegSensors: dict(body_height=0.61, actuator_length=0.012, motor_velocity=-35.5,

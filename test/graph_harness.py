@@ -106,7 +106,7 @@ class Graph:
         proc.returncode = proc.popen.returncode
 
     # in-test node ------------------------------------------------------------------------------
-    def rcl(self):  # noqa: ANN201
+    def rcl(self):
         """An rclpy node in this process on the graph's domain (own context)."""
         if self.node is None:
             import rclpy
@@ -122,7 +122,7 @@ class Graph:
             self._executor.add_node(self.node)
         return self.node
 
-    def collect(self, msg_type, topic: str, qos=None):  # noqa: ANN001, ANN201
+    def collect(self, msg_type, topic: str, qos=None):
         """Subscribe and return the list the messages are appended to."""
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 

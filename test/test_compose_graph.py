@@ -1,18 +1,19 @@
 """The composed graph (``ros2 run hopper_bringup graph``): the same nodes in one process."""
 
 from diagnostic_msgs.msg import DiagnosticArray
-from hopper_msgs.msg import HopperState, LegSensors, TorqueCommand
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from hopper_msgs.msg import HopperState, LegSensors, TorqueCommand
 
 QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def _stamp(m) -> int:  # noqa: ANN001
+def _stamp(m) -> int:
     return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
 
 
 def test_composed_nodes_are_the_graphs_nodes_and_outside_listeners_see_every_sample(graph):
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     g = graph
     # listeners outside the process: the hot path's bytes then go to DDS too, and each

@@ -8,7 +8,7 @@ SECTIONS = {"plant": "hopper_sim.plant_node:Plant",
             "controller": "hopper_control.controller_node:Controller"}
 
 
-def _build(cls_path: str, ctx):  # noqa: ANN001, ANN202
+def _build(cls_path: str, ctx):
     import importlib
 
     module, cls = cls_path.split(":")
@@ -19,7 +19,7 @@ def test_every_key_of_the_default_configuration_is_declared_by_its_node():
     import rclpy
     from rclpy.context import Context
 
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     cfg = default_config()
     doc = yaml.safe_load(cfg.read_text())
@@ -40,3 +40,17 @@ def test_every_key_of_the_default_configuration_is_declared_by_its_node():
                 node.destroy_node()
     finally:
         ctx.try_shutdown()
+
+
+def test_the_laws_have_one_default_the_embedded_configuration():
+    """What a node or ``./hopper simulate`` gets without a configuration file is what the
+    embedded file sets: the law's defaults are not a second, drifting copy."""
+    from hopper_bringup.config import default_config
+    from hopper_sim.law_config import LawConfig
+
+    ctrl = yaml.safe_load(default_config().read_text())["controller"]["ros__parameters"]
+    laws = {k: v for k, v in ctrl.items() if hasattr(LawConfig, k)}
+    assert set(laws) >= {"law", "taubar", "kp", "kd"}
+    assert LawConfig() == LawConfig.from_section(ctrl)
+    for key, value in laws.items():
+        assert getattr(LawConfig(), key) == value, key

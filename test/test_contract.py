@@ -6,12 +6,10 @@ import sys
 import textwrap
 
 import pytest
+from contract_samples import SAMPLES, build
 from rclpy.serialization import deserialize_message, serialize_message
 
-from contract_samples import SAMPLES, build
 from hopper_msgs.msg import HopperState, PhaseEvent, PlantInfo
-
-
 
 
 def _same(a, b):

@@ -6,16 +6,16 @@ import time
 from pathlib import Path
 
 import pytest
-
 from graph_harness import Graph, run_cli
+
 from hopper_bringup.launcher import node_specs, placement, runs_lockstep, write_overrides
-from hopper_sim.node_params import ParameterError, cpu_text, parse_cpus
+from hopper_runtime.sched import cpu_text, parse_cpus
 
 ALLOWED = sorted(os.sched_getaffinity(0))
 TWO = pytest.mark.skipif(len(ALLOWED) < 2, reason="needs two CPUs")
 
 
-def _wait_for_log(p, text: str, timeout: float = 30.0) -> None:  # noqa: ANN001
+def _wait_for_log(p, text: str, timeout: float = 30.0) -> None:
     """Until the node's log says ``text`` (or it exits, or the timeout passes)."""
     end = time.monotonic() + timeout
     while time.monotonic() < end and text not in p.stderr():
@@ -30,7 +30,7 @@ def test_cpu_lists_read_like_taskset():
     assert parse_cpus(cpu_text(ALLOWED)) == set(ALLOWED)
     assert cpu_text([0, 1, 2, 5, 7, 8]) == "0-2,5,7-8"
     for bad in ("99", "a", "1-0", "0,", "-1", "0-99"):
-        with pytest.raises(ParameterError, match=rf"cpus = '{bad}': allowed: CPUs of "
+        with pytest.raises(ValueError, match=rf"cpus = '{bad}': allowed: CPUs of "
                            rf"{cpu_text(ALLOWED)}"):
             parse_cpus(bad)
 
@@ -41,7 +41,7 @@ def _placed(specs: list[dict]) -> dict[str, str | None]:
 
 @TWO
 def test_auto_puts_the_lockstep_chain_on_one_cpu_and_the_rest_elsewhere(tmp_path):
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     cfg = default_config()
     assert runs_lockstep(cfg)
@@ -57,7 +57,7 @@ def test_auto_puts_the_lockstep_chain_on_one_cpu_and_the_rest_elsewhere(tmp_path
 def test_auto_leaves_realtime_and_recorded_graphs_to_the_kernel(tmp_path):
     """Realtime (the simulator's timing_mode, or the hardware driver) and recording: no pinning
     by auto; an explicit list still pins the chain."""
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     rt = tmp_path / "rt.yaml"
     rt.write_text("plant:\n  ros__parameters:\n    timing_mode: realtime\n")
@@ -85,7 +85,7 @@ def _threads_cpus(pid: int) -> set[str]:
 
 @TWO
 def test_a_nodes_cpus_parameter_pins_all_its_threads():
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     g = Graph(Path(tempfile.mkdtemp(prefix="hopper-cpus-")))
     try:
@@ -103,7 +103,7 @@ def test_a_nodes_cpus_parameter_pins_all_its_threads():
 
 
 def test_a_bad_cpus_parameter_names_itself_and_the_allowed_cpus():
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     g = Graph(Path(tempfile.mkdtemp(prefix="hopper-cpus-")))
     try:
@@ -128,7 +128,7 @@ def _priorities(specs: list[dict]) -> dict[str, int | None]:
 
 
 def test_auto_gives_a_realtime_chain_sched_fifo_and_lockstep_none(tmp_path):
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
     from hopper_bringup.launcher import RT_PRIORITY, realtime_priority
 
     rt = tmp_path / "rt.yaml"
@@ -148,7 +148,7 @@ def _policies(pid: int) -> set[int]:
 
 
 def test_a_nodes_rt_priority_puts_all_its_threads_on_sched_fifo():
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))

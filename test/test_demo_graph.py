@@ -6,8 +6,8 @@ import sys
 from pathlib import Path
 
 from graph_harness import run_cli, unique_domain
-from hopper_bringup.launcher import placement
 
+from hopper_bringup.launcher import placement
 
 KNOWN_RCLPY_FLAKE = "Unable to convert call argument '0' to Python object"
 

@@ -1,10 +1,10 @@
 """Estimator accuracy through the real graph: /hopper/state against the simulator's truth."""
 
 import numpy as np
-from hopper_msgs.msg import HopperState, PhaseEvent
+from graph_harness import Graph
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from graph_harness import Graph
+from hopper_msgs.msg import HopperState, PhaseEvent
 
 DURATION = 20.0
 
@@ -14,7 +14,7 @@ def _stamp(m):
 
 
 def _config(tmp_path):
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     return str(default_config())
 

@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from graph_harness import Graph, unique_domain
 
 DURATION, SEED = 8.0, 3

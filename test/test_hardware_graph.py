@@ -10,10 +10,10 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
-from hopper_msgs.msg import LegSensors, TorqueCommand
+from graph_harness import EMULATED_BOARD, Graph, run_cli
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from graph_harness import EMULATED_BOARD, Graph, run_cli
+from hopper_msgs.msg import LegSensors, TorqueCommand
 
 # best effort: the driver's reliable writers keep 1 s of history, and a reliable reader in this
 # Python test process would fall behind 1 kHz samples and see /diagnostics seconds late
@@ -22,7 +22,7 @@ WATCHDOG = 0.3  # s, the fault tests' device watchdog (see _driver_graph)
 
 
 def _config() -> str:
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     return str(default_config())
 
@@ -74,7 +74,7 @@ def _driver_graph(g: Graph, link: Path, diags: list) -> dict:
 
 
 @contextmanager
-def _fault_graph(tmp: Path, *flags: str):  # noqa: ANN202
+def _fault_graph(tmp: Path, *flags: str):
     """The emulator (with fault ``flags``), the driver graph armed, the test's readers of the
     diagnostics and sensors: (graph, link, diags, sensors, procs). On exit everything stops;
     the nodes' exit codes are left in ``graph.exit_codes``."""
@@ -114,7 +114,7 @@ def _diag(diags: list) -> dict:
     return {}
 
 
-def _stamp(msg) -> float:  # noqa: ANN001
+def _stamp(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 

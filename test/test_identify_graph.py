@@ -9,14 +9,13 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from graph_harness import EMULATED_BOARD, run_cli
 
 TRUE = {"F_p": 3.5, "F_z": 2.5, "F_a": 1.0, "c": 8.0}  # none of them Table 1's
 
 
 def _config(tmp: Path) -> Path:
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     data = yaml.safe_load(default_config().read_text())
     data["/**"]["ros__parameters"].update(TRUE)
@@ -60,7 +59,7 @@ def test_identify_recovers_friction_and_damping_from_a_simulator_bag(sim_bag, tm
 
 
 def test_identify_works_unchanged_on_a_hardware_driver_bag(tmp_path):
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     link = tmp_path / "odrive"
     cfg = _config(tmp_path)

@@ -7,7 +7,7 @@ from hopper_bringup.launcher import node_commands, node_specs, placement
 def test_run_starts_exactly_the_specs_executables_with_their_overrides(tmp_path):
     import yaml
 
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     cmds = node_commands(default_config(), "raibert", 5, tmp_path, duration=3.0)
     assert [c[0] for c in cmds] == ["plant", "estimator", "controller"]
@@ -27,7 +27,7 @@ def test_run_starts_exactly_the_specs_executables_with_their_overrides(tmp_path)
 def test_a_bad_controller_or_plant_is_refused_with_the_allowed_values():
     import pytest
 
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     with pytest.raises(ValueError, match="controller = 'bogus': allowed: paper, raibert, height"):
         node_specs(default_config(), "bogus", 1)

@@ -4,7 +4,6 @@ import os
 
 import pytest
 from ament_index_python.packages import get_package_prefix, get_packages_with_prefixes
-
 from graph_harness import executable
 
 NODES = [("hopper_sim", "plant"), ("hopper_control", "estimator"),

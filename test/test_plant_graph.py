@@ -2,10 +2,10 @@
 
 import math
 
-from hopper_msgs.msg import LegSensors, PlantInfo, TorqueCommand
+from graph_harness import Graph
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from graph_harness import Graph
+from hopper_msgs.msg import LegSensors, PlantInfo, TorqueCommand
 
 N_SAMPLES = 600
 

@@ -5,14 +5,14 @@ import signal
 import numpy as np
 import pytest
 import yaml
-from hopper_msgs.msg import HopperState
+from graph_harness import Graph
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from graph_harness import Graph
+from hopper_msgs.msg import HopperState
 
 
 def _record(tmp_path, seconds: float, kill_recorder: bool = False):
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     cfg = str(default_config())
     bag = tmp_path / "run1"
@@ -188,8 +188,9 @@ def test_a_stalled_recorder_holds_the_lockstep_plant_and_loses_nothing(tmp_path)
     import os
 
     from diagnostic_msgs.msg import DiagnosticArray
-    from hopper_bringup.cli import default_config
     from rosbags.highlevel import AnyReader
+
+    from hopper_bringup.config import default_config
 
     cfg = str(default_config())
     bag = tmp_path / "stalled"

@@ -2,11 +2,11 @@
 
 import time
 
-from hopper_msgs.msg import HopperState, LegSensors, TorqueCommand
+from graph_harness import Graph
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from graph_harness import Graph
-from hopper_sim.node_params import LEASE
+from hopper_msgs.msg import HopperState, LegSensors, TorqueCommand
+from hopper_runtime.node import LEASE
 
 QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -21,7 +21,7 @@ def _start_graph(g):
     pace the hopper would by then sink below the paper law's minimum hopping height (about
     2 cm apex, below which its hops decay: docs/graph.md), which is not what these tests are
     about."""
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     cfg = str(default_config())
     procs = {"plant": g.start("hopper_sim", "plant", "--params-file", cfg,

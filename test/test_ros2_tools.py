@@ -15,10 +15,11 @@ from pathlib import Path
 
 import pytest
 import yaml
-from graph_harness import EMULATED_BOARD, Graph
 from diagnostic_msgs.msg import DiagnosticArray
-from hopper_msgs.msg import HopSummary, LegSensors
+from graph_harness import EMULATED_BOARD, Graph
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from hopper_msgs.msg import HopSummary, LegSensors
 
 pytestmark = pytest.mark.skipif(
     shutil.which("ros2") is None,
@@ -31,7 +32,7 @@ LATCHED = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
 
 
 def _config() -> str:
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     return str(default_config())
 

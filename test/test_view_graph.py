@@ -7,10 +7,11 @@ import struct
 import time
 
 from graph_harness import Graph
-from hopper_msgs.msg import LegSensors
 from rclpy.serialization import deserialize_message
 from visualization_msgs.msg import MarkerArray
 from websockets.sync.client import connect
+
+from hopper_msgs.msg import LegSensors
 
 SUBPROTOCOL = "foxglove.sdk.v1"  # the SDK server's name for the Foxglove WebSocket protocol
 MESSAGE_DATA = 0x01  # binary opcode: subscription id (u32), log time (u64), payload
@@ -22,7 +23,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _connect(port: int, deadline: float):  # noqa: ANN202
+def _connect(port: int, deadline: float):
     while True:
         try:
             return connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL],
@@ -39,7 +40,7 @@ def _subscribers(g: Graph, topic: str) -> int:
 
 
 def test_a_foxglove_client_subscribes_and_decodes_the_contract_and_the_markers(graph):
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     cfg = str(default_config())
     port = _free_port()

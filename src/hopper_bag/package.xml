@@ -8,13 +8,12 @@
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>hopper_msgs</exec_depend>
+  <exec_depend>hopper_runtime</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>hopper_control</exec_depend>
-  <exec_depend>hopper_sim</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-mcap-ros2</exec_depend>

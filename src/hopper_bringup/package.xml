@@ -9,6 +9,7 @@
   <exec_depend>hopper_sim</exec_depend>
   <exec_depend>hopper_control</exec_depend>
   <exec_depend>hopper_msgs</exec_depend>
+  <exec_depend>hopper_runtime</exec_depend>
   <exec_depend>hopper_ident</exec_depend>
   <exec_depend>hopper_design</exec_depend>
   <exec_depend>ament_index_python</exec_depend>

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import re
 import sys
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
@@ -13,7 +13,7 @@ PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "in
 SEPARATOR = "=" * 80
 
 
-def msg_class(type_name: str):  # noqa: ANN201
+def msg_class(type_name: str):
     """The Python class of an installed message type ``pkg/msg/Name``."""
     import importlib
 
@@ -40,7 +40,7 @@ def _split(type_name: str) -> tuple[str, str]:
     return pkg, name
 
 
-@lru_cache(maxsize=None)
+@cache
 def msg_text(type_name: str) -> str:
     """The ``.msg`` text of ``pkg/msg/Type``."""
     pkg, name = _split(type_name)
@@ -68,7 +68,7 @@ def _field_types(text: str, own_pkg: str) -> list[str]:
     return out
 
 
-@lru_cache(maxsize=None)
+@cache
 def message_definition(type_name: str) -> str:
     """Full definition in rosbag2's ``ros2msg`` layout: the type's text, then each dependency
     once, depth first, after a line of 80 '=' and ``MSG: pkg/Type``."""
@@ -88,7 +88,7 @@ def message_definition(type_name: str) -> str:
     return "\n".join(parts) + "\n"
 
 
-@lru_cache(maxsize=None)
+@cache
 def type_hash(type_name: str) -> str:
     """REP-2011 ``RIHS01_...`` hash that rosidl generated for the type."""
     pkg, name = _split(type_name)

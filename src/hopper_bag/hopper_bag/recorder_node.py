@@ -7,14 +7,14 @@ from __future__ import annotations
 import time
 
 from builtin_interfaces.msg import Time
-from hopper_msgs.msg import LegSensors
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from hopper_bag.msgdef import msg_class
 from hopper_bag.writer import BagWriter, qos_dict
-from hopper_sim.node_params import declare_lease, spin, watch_qos
+from hopper_msgs.msg import LegSensors
+from hopper_runtime.node import declare_lease, spin, watch_qos
 
 DEFAULT_TOPICS = [
     ("/hopper/sensors", "hopper_msgs/msg/LegSensors"),
@@ -34,7 +34,7 @@ PROGRESS_EVERY = 20  # sensor samples between progress reports (see hopper_sim.r
 
 
 class Recorder(Node):
-    def __init__(self, **options) -> None:  # noqa: ANN003 - rclpy Node options
+    def __init__(self, **options) -> None:
         super().__init__("recorder", **options)
         out = self.declare_parameter("output", "").value
         topics = self.declare_parameter("topics", [t for t, _ in DEFAULT_TOPICS]).value
@@ -46,7 +46,7 @@ class Recorder(Node):
                 f"topics: unknown {unknown}; allowed: {', '.join(known)}")
             raise SystemExit(2)
         self.bag = BagWriter(out)
-        # every message is taken outside the executor (node_params.spin): spin_once per message
+        # every message is taken outside the executor (hopper_runtime.loop): spin_once per message
         # cost the recorder a third of a core at 1,000 msg/s and lost samples of a lockstep run
         self.hot_subscriptions = []
         for topic in topics:

@@ -21,13 +21,13 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_bag.msgdef import message_definition, msg_class
 from hopper_bag.recorder_node import DEFAULT_TOPICS, LATCHED
-from hopper_sim.node_params import declare, spin
+from hopper_runtime.node import declare, spin
 
 DEFAULT_VIEW_TOPICS = [t for t, _ in DEFAULT_TOPICS if t != "/clock"]
 
 
 class View(Node):
-    def __init__(self, **options) -> None:  # noqa: ANN003 - rclpy Node options
+    def __init__(self, **options) -> None:
         super().__init__("view", **options)
         port = declare(self, "port", 8765, "WebSocket port of the Foxglove server (0: any free)")
         host = declare(self, "host", "127.0.0.1", "address the server listens on "
@@ -43,7 +43,7 @@ class View(Node):
         try:
             self.server = foxglove.start_server(name="hopper", host=host, port=port,
                                                 server_listener=self.viewers)
-        except Exception as exc:  # noqa: BLE001 - the SDK raises its own error types
+        except Exception as exc:
             self.get_logger().fatal(f"Foxglove server on {host}:{port}: {exc}")
             raise SystemExit(2) from exc
         self.channels = {topic: foxglove.Channel(
@@ -84,11 +84,11 @@ class Viewers(foxglove.ServerListener):
         self._lock = threading.Lock()
         self._count: dict[str, int] = {}
 
-    def on_subscribe(self, _client, channel) -> None:  # noqa: ANN001
+    def on_subscribe(self, _client, channel) -> None:
         with self._lock:
             self._count[channel.topic] = self._count.get(channel.topic, 0) + 1
 
-    def on_unsubscribe(self, _client, channel) -> None:  # noqa: ANN001
+    def on_unsubscribe(self, _client, channel) -> None:
         with self._lock:
             self._count[channel.topic] = max(0, self._count.get(channel.topic, 0) - 1)
 

@@ -8,34 +8,20 @@ import json
 import sys
 from pathlib import Path
 
+from hopper_bringup.config import default_config
+from hopper_sim.law_config import LawConfig
 from hopper_sim.model import ModelError
 from hopper_sim.params import HopperParams, ParameterError, load_yaml_section, params_from_yaml
-from hopper_sim.simulate import PaperGains, simulate_paper, steady_state
+from hopper_sim.simulate import simulate_paper, steady_state
 
 
-def default_config() -> Path:
-    """The embedded default configuration (installed share/, else the source tree)."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        path = Path(get_package_share_directory("hopper_bringup")) / "config" / "default.yaml"
-        if path.exists():
-            return path
-    except Exception:  # noqa: BLE001 - not installed: fall back to the source tree
-        pass
-    return Path(__file__).resolve().parents[1] / "config" / "default.yaml"
-
-
-def _model_and_gains(args: argparse.Namespace) -> tuple[Path, HopperParams, PaperGains]:
+def _model_and_gains(args: argparse.Namespace) -> tuple[Path, HopperParams, LawConfig]:
     """Model parameters and the paper law's gains: the YAML, overridden by the flags."""
     cfg = Path(args.params) if args.params else default_config()
     params = params_from_yaml(cfg, "plant") if cfg.exists() else HopperParams()
     ctrl = load_yaml_section(cfg, "controller") if cfg.exists() else {}
-    gains = PaperGains(
-        taubar=args.taubar if args.taubar is not None else float(ctrl.get("taubar", 1.2)),
-        kp=args.kp if args.kp is not None else float(ctrl.get("kp", 80.0)),
-        kd=args.kd if args.kd is not None else float(ctrl.get("kd", 10.0)))
-    gains.validate(params)
+    gains = LawConfig.from_section(ctrl, taubar=args.taubar, kp=args.kp, kd=args.kd)
+    gains.check(params)
     return cfg, params, gains
 
 
@@ -78,8 +64,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _analyze(args: argparse.Namespace) -> int:
-    from hopper_bag.analysis import AnalysisError, analyse
     from hopper_bag.repair import BagError
+    from hopper_ident.analysis import AnalysisError, analyse
 
     out = Path(args.out) if args.out else Path(args.bag).with_name(Path(args.bag).name +
                                                                    "_analysis")

@@ -6,7 +6,7 @@
 The nodes are the same classes, with the same names, topics, parameters and services, as the
 separate executables (``ros2 run hopper_sim plant`` ...); a node-named section of a parameter
 file reaches its node as it would in its own process. The hot path's bytes pass between them in
-the process (``hopper_sim.graph_loop``), which makes a lockstep run several times faster, with
+the process (``hopper_runtime.loop``), which makes a lockstep run several times faster, with
 the same streams. Separate processes isolate the nodes from each other: a node that dies takes
 only itself down, which is what the hardware driver and the robustness tests want.
 """
@@ -38,7 +38,7 @@ def node_classes(names: str) -> list:
 def main(args: list[str] | None = None) -> None:
     from rclpy.utilities import remove_ros_args
 
-    from hopper_sim.node_params import spin_nodes
+    from hopper_runtime.node import spin_nodes
 
     argv = sys.argv if args is None else args
     parser = argparse.ArgumentParser(prog="graph", description=__doc__.split("\n\n")[0])

@@ -37,7 +37,7 @@ def placement(cpus: str = "auto", lockstep: bool = True,
     """
     import os
 
-    from hopper_sim.node_params import cpu_text, parse_cpus
+    from hopper_runtime.sched import cpu_text, parse_cpus
 
     if cpus == "none":
         return "", ""
@@ -136,7 +136,7 @@ def write_overrides(directory: Path, overrides: dict[str, dict]) -> Path:
     import yaml
 
     class Plain(yaml.SafeDumper):  # rcl's parameter parser reads no YAML anchors (&id001)
-        def ignore_aliases(self, data) -> bool:  # noqa: ANN001
+        def ignore_aliases(self, data) -> bool:
             return True
 
     path = Path(directory) / "overrides.yaml"
@@ -167,7 +167,7 @@ def node_commands(params_file: Path, controller: str, seed: int, workdir: Path,
 
 
 def run(args: argparse.Namespace) -> int:
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
     cfg = Path(args.params) if args.params else default_config()
     if not cfg.exists():
@@ -187,12 +187,12 @@ def run(args: argparse.Namespace) -> int:
     from hopper_sim.params import params_from_yaml
 
     l0 = params_from_yaml(cfg, "plant").l0  # the configured robot's leg length
-    from hopper_sim.node_params import ParameterError, parse_cpus, pin_process
+    from hopper_runtime.sched import parse_cpus, pin_process
 
     try:
         chain_cpus, other_cpus = placement(args.cpus, runs_lockstep(cfg, args.plant),
                                            bool(args.record))
-    except ParameterError as exc:
+    except ValueError as exc:
         print(f"hopper run: error: {exc}", file=sys.stderr)
         return 2
     listener = _Listener(env, rows, l0)  # listening before the graph starts: no hop is missed
@@ -255,9 +255,10 @@ class _Listener:
         os.environ.update(ROS_DOMAIN_ID=env["ROS_DOMAIN_ID"],
                           ROS_AUTOMATIC_DISCOVERY_RANGE=env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
         import rclpy
-        from hopper_msgs.msg import HopSummary
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        from hopper_msgs.msg import HopSummary
 
         self.rclpy = rclpy
         rclpy.init()
@@ -272,13 +273,13 @@ class _Listener:
         self.driver_state = None
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 10)
 
-    def on_hop(self, m) -> None:  # noqa: ANN001
+    def on_hop(self, m) -> None:
         self.rows.append(m)
         print(f"hop {m.hop:3d}  apex {m.apex_height - self.l0:+.4f} m above l0  stance "
               f"{m.stance_duration:.3f} s  energy {m.motor_energy:6.2f} J  "
               f"mean power {m.mean_stance_power:5.1f} W", flush=True)
 
-    def on_diag(self, m) -> None:  # noqa: ANN001
+    def on_diag(self, m) -> None:
         for st in m.status:
             if st.name == "hopper/driver":  # hardware: time is the wall clock
                 vals = {kv.key: kv.value for kv in st.values}
@@ -288,7 +289,7 @@ class _Listener:
                 self.now = float(vals.get("sim_time", self.now))
                 self.finished = self.finished or vals.get("finished") == "true"
 
-    def watch(self, args, procs) -> str | None:  # noqa: ANN001
+    def watch(self, args, procs) -> str | None:
         start = time.monotonic()
         last_print = start
         while not self.finished and self.now < args.duration:
@@ -352,7 +353,7 @@ def _report(rows: list, l0: float) -> None:
           f"{sum(r.mean_stance_power for r in last) / n:.1f} W")
 
 
-def add_subcommands(sub) -> None:  # noqa: ANN001
+def add_subcommands(sub) -> None:
     r = sub.add_parser("run", help="start the node graph (plant, estimator, controller)")
     r.add_argument("--plant", choices=list(PLANTS), default="sim",
                    help="sim: the simulator; hardware: the driver on --port")

@@ -10,15 +10,15 @@ It is a thin mirror of the launcher: the node list and their arguments come from
 from hopper_bringup.launcher import node_specs
 
 
-def generate_launch_description():  # noqa: ANN201 - launch API
+def generate_launch_description():
     from launch import LaunchDescription
     from launch.actions import DeclareLaunchArgument, OpaqueFunction
     from launch.substitutions import LaunchConfiguration
     from launch_ros.actions import Node
 
-    from hopper_bringup.cli import default_config
+    from hopper_bringup.config import default_config
 
-    def nodes(context):  # noqa: ANN001, ANN202
+    def nodes(context):
         import tempfile
         from pathlib import Path
 
@@ -27,7 +27,7 @@ def generate_launch_description():  # noqa: ANN201 - launch API
         def arg(name: str) -> str:
             return LaunchConfiguration(name).perform(context)
 
-        def number(name: str, kind: type):  # noqa: ANN202
+        def number(name: str, kind: type):
             try:
                 return kind(arg(name))
             except ValueError:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import time
 
 from builtin_interfaces.msg import Time
-from hopper_msgs.msg import HopperState, HopSummary, PlantInfo, TorqueCommand
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -13,18 +12,20 @@ from std_msgs.msg import Header
 
 from hopper_control.cycle import CycleTracker, HopLedger
 from hopper_control.laws import LawConfig, TorqueController
-from hopper_sim.graph_loop import HotPublisher
+from hopper_msgs.msg import HopperState, HopSummary, PlantInfo, TorqueCommand
+from hopper_runtime.codecs import COMMAND, FRAME_ID, STATE, to_stamp
+from hopper_runtime.loop import HotPublisher
+from hopper_runtime.node import declare, declare_lease, fail, live_qos_policies, spin, stream_qos
 from hopper_sim.model import Phase, State
-from hopper_sim.node_params import (ParameterError, declare, declare_lease, declare_model, fail,
-                                    live_qos_policies, spin, stream_qos)
-from hopper_sim.ros_convert import COMMAND, FRAME_ID, STATE, to_stamp
+from hopper_sim.node_params import declare_model
+from hopper_sim.params import ParameterError
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 TUNABLE = ("taubar", "kp", "kd", "target_apex", "height_gain", "raibert_step")
 
 
 class Controller(Node):
-    def __init__(self, **options) -> None:  # noqa: ANN003 - rclpy Node options
+    def __init__(self, **options) -> None:
         super().__init__("controller", **options)
         try:
             self.params = declare_model(self)
@@ -47,8 +48,8 @@ class Controller(Node):
         self.pub_hop = self.create_publisher(HopSummary, "/hopper/hop_summary", QoSProfile(
             depth=100, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL, **live_qos_policies(lease)))
-        # the state stream is the hot path: served outside the executor (node_params.spin), as
-        # CDR bytes (hopper_sim.wire); the cycle's events come from it too (hopper_control.cycle)
+        # the state stream is the hot path: served outside the executor (hopper_runtime.loop),
+        # as CDR bytes (hopper_runtime.wire); the cycle's events come from it too (cycle.py)
         self.hot_subscriptions = [
             self.create_subscription(HopperState, "/hopper/state", self.on_state, QOS,
                                      raw=True)]
@@ -63,12 +64,11 @@ class Controller(Node):
         self.cycle = CycleTracker()
         self.ledger = HopLedger(self.params.r)
 
-    def on_set(self, changes) -> SetParametersResult:  # noqa: ANN001
+    def on_set(self, changes) -> SetParametersResult:
         """Gains change while running; a bad value is refused with its allowed range."""
-        cfg = LawConfig(**{**self.core.cfg.__dict__, **{p.name: p.value for p in changes
-                                                       if p.name in TUNABLE}})
         try:
-            self.core.reconfigure(cfg)
+            self.core.reconfigure(self.core.cfg.replace(
+                **{p.name: p.value for p in changes if p.name in TUNABLE}))
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -97,7 +97,7 @@ class Controller(Node):
         self.pub_cmd.publish(self.last_cmd)
         self.ledger.sample(t, Phase(phase), tau, pdot)
 
-    def publish_hop(self, h, sec: int, nanosec: int, frame: bytes) -> None:  # noqa: ANN001
+    def publish_hop(self, h, sec: int, nanosec: int, frame: bytes) -> None:
         """A hop is complete at the touchdown that ends it (stamped with that sample)."""
         s = HopSummary(hop=h.hop, apex_height=h.apex_height,
                        touchdown_velocity=h.touchdown_velocity,

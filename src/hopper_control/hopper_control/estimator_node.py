@@ -3,25 +3,26 @@
 from __future__ import annotations
 
 from builtin_interfaces.msg import Time
-from hopper_msgs.msg import HopperState, LegSensors, PhaseEvent
+from geometry_msgs.msg import Point
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from hopper_control.estimator import EstimatorConfig, PhaseEstimator
 from hopper_control.figure import Decimator, LegFigure, Part
-from hopper_sim.graph_loop import HotPublisher
-from hopper_sim.node_params import (ParameterError, declare, declare_lease, declare_model, fail,
-                                    spin, stream_qos)
-from hopper_sim.ros_convert import SENSORS, STATE
+from hopper_msgs.msg import HopperState, LegSensors, PhaseEvent
+from hopper_runtime.codecs import SENSORS, STATE
+from hopper_runtime.loop import HotPublisher
+from hopper_runtime.node import declare, declare_lease, fail, spin, stream_qos
+from hopper_sim.node_params import declare_model
+from hopper_sim.params import ParameterError
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class Estimator(Node):
-    def __init__(self, **options) -> None:  # noqa: ANN003 - rclpy Node options
+    def __init__(self, **options) -> None:
         super().__init__("estimator", **options)
         try:
             params = declare_model(self)
@@ -43,8 +44,8 @@ class Estimator(Node):
         self.pub_state = HotPublisher(self.create_publisher(HopperState, "/hopper/state",
                                                             stream_qos(lease)))
         self.pub_event = self.create_publisher(PhaseEvent, "/hopper/events", stream_qos(lease))
-        # the sensor stream is the hot path: served outside the executor (node_params.spin),
-        # and taken and sent as CDR bytes (hopper_sim.wire)
+        # the sensor stream is the hot path: served outside the executor (hopper_runtime.loop),
+        # and taken and sent as CDR bytes (hopper_runtime.wire)
         self.hot_subscriptions = [self.create_subscription(
             LegSensors, "/hopper/sensors", self.on_sensors, QOS, raw=True)]
 

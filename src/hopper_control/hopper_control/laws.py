@@ -3,40 +3,21 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from hopper_sim.law_config import LAWS, LawConfig
 from hopper_sim.model import Phase, State, saturate
 from hopper_sim.params import HopperParams
 
-LAWS = ("paper", "raibert", "height")
+if TYPE_CHECKING:
+    from hopper_sim.hybrid import HybridSimulator
+
 TAUBAR_MAX = 0.995  # height law: largest stance torque level, as a fraction of the stall torque
 INTEGRATE_BAND = 0.01  # m: the height law corrects its model only this close to the target
 
 
-@dataclass
-class LawConfig:
-    law: str = "paper"
-    taubar: float = 1.2        # Nm, stance torque level (paper; start value for height)
-    kp: float = 80.0           # Nm/m, flight PD on p
-    kd: float = 10.0           # Nm s/m
-    raibert_step: float = 0.03  # m, actuator length step at bottom (raibert)
-    raibert_kp: float = 400.0  # Nm/m, high-gain servo of the step
-    raibert_kd: float = 20.0   # Nm s/m
-    target_apex: float = 0.10  # m above l0 (height)
-    height_gain: float = 0.5   # integral gain on the apex error, per hop (height)
-
-    def validate(self, params: HopperParams) -> None:
-        if self.law not in LAWS:
-            raise ValueError(f"law = {self.law!r}: allowed: {', '.join(LAWS)}")
-        if not 0.0 <= self.taubar < params.tau_hat:
-            raise ValueError(f"taubar = {self.taubar}: allowed range is [0, {params.tau_hat})")
-        for name in ("kp", "kd", "raibert_kp", "raibert_kd", "height_gain"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} = {getattr(self, name)}: allowed range is [0, inf)")
-        if not 0.0 <= self.target_apex <= 0.5:
-            raise ValueError(f"target_apex = {self.target_apex}: allowed range is [0, 0.5] m")
 
 
 class HeightMap:
@@ -80,8 +61,7 @@ class TorqueController:
     """Feed it estimates and events; it returns a torque inside eq. 3, always finite."""
 
     def __init__(self, params: HopperParams, cfg: LawConfig) -> None:
-        cfg.validate(params)
-        self.params, self.cfg = params, cfg
+        self.params, self.cfg = params, cfg.check(params)
         self.taubar = cfg.taubar
         self.after_bottom = False
         self.bias = 0.0  # m, integral correction of the map's target (model mismatch)
@@ -92,8 +72,7 @@ class TorqueController:
         """New gains while running (validated first: a bad value raises and changes nothing).
         Every part of the law takes them: a new taubar is the stance level at once, and new
         flight gains rebuild the height law's one-hop predictor, which models them."""
-        cfg.validate(self.params)
-        old, self.cfg = self.cfg, cfg
+        old, self.cfg = self.cfg, cfg.check(self.params)
         if cfg.taubar != old.taubar:
             self.taubar = cfg.taubar
         if (cfg.kp, cfg.kd) != (old.kp, old.kd) and self.height_map is not None:
@@ -132,3 +111,6 @@ class TorqueController:
             tau = -c.kp * (p - p_ref) - c.kd * pdot
         tau = saturate(tau, omega, prm)
         return tau if math.isfinite(tau) else 0.0
+
+
+__all__ = ["LAWS", "HeightMap", "LawConfig", "TorqueController"]

@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hopper_control.closed_loop import (match_events, phase_agreement, run_closed_loop,
-                                        velocity_rms)
+from hopper_control.closed_loop import match_events, phase_agreement, run_closed_loop, velocity_rms
 from hopper_control.laws import LawConfig, TorqueController
 from hopper_sim import model
 from hopper_sim.model import Phase
@@ -90,9 +89,9 @@ def test_height_law_does_not_wind_up_while_the_motor_saturates():
 def test_height_law_follows_target_changes_while_running():
     def on_hop(n, ctrl, sim):
         if n == 8:
-            ctrl.cfg.target_apex = 0.15  # up: the motor climbs about 7 mm per hop here
+            ctrl.reconfigure(ctrl.cfg.replace(target_apex=0.15))  # up: about 7 mm per hop here
         elif n == 18:
-            ctrl.cfg.target_apex = 0.06
+            ctrl.reconfigure(ctrl.cfg.replace(target_apex=0.06))
 
     log, ctrl, _ = run_closed_loop(PRM, LawConfig(law="height", target_apex=0.10), 17.0,
                                    on_hop=on_hop)

@@ -17,12 +17,12 @@ def default_catalog() -> Path:
         path = Path(get_package_share_directory("hopper_design")) / "config" / "catalog.yaml"
         if path.exists():
             return path
-    except Exception:  # noqa: BLE001 - not installed: the source tree
+    except Exception:
         pass
     return Path(__file__).resolve().parents[1] / "config" / "catalog.yaml"
 
 
-def add_subcommands(sub: argparse._SubParsersAction, default_config) -> None:  # noqa: ANN001
+def add_subcommands(sub: argparse._SubParsersAction, default_config) -> None:
     """``design`` and ``sweep``; ``default_config()`` is the embedded configuration's path."""
     d = sub.add_parser("design", help="exhaustive motor x screw x spring search from a catalog")
     d.add_argument("catalog", nargs="?", help="catalog YAML (default: the shipped example)")
@@ -44,10 +44,10 @@ def add_subcommands(sub: argparse._SubParsersAction, default_config) -> None:  #
     w.set_defaults(func=lambda a: _sweep(a, default_config))
 
 
-def _sweep(args: argparse.Namespace, default_config) -> int:  # noqa: ANN001
+def _sweep(args: argparse.Namespace, default_config) -> int:
     from hopper_design.sweep import SweepError, bar, grid, heatmaps, parse_axis, run
+    from hopper_sim.law_config import LawConfig
     from hopper_sim.params import load_yaml_section, params_from_yaml
-    from hopper_sim.simulate import PaperGains
 
     cfg = Path(args.params) if args.params else default_config()
     try:
@@ -55,8 +55,7 @@ def _sweep(args: argparse.Namespace, default_config) -> int:  # noqa: ANN001
         points = grid(axes)
         params = params_from_yaml(cfg, "plant")
         ctrl = load_yaml_section(cfg, "controller")
-        gains = PaperGains(*(float(ctrl.get(k, d)) for k, d in
-                             (("taubar", 1.2), ("kp", 80.0), ("kd", 10.0))))
+        gains = LawConfig.from_section(ctrl)
         if args.duration <= 0:
             raise SweepError(f"--duration = {args.duration}: allowed range is (0, inf) s")
         out = Path(args.out)
@@ -133,7 +132,7 @@ def _design(args: argparse.Namespace) -> int:
     return 0
 
 
-def _line(i: int, c) -> str:  # noqa: ANN001
+def _line(i: int, c) -> str:
     flag = "" if c.feasible else "  INFEASIBLE: travel > stroke"
     return (f"{i:>3} {c.energy:8.2f} {c.stance_time:8.3f} "
             f"{c.travel * 1e3:7.1f}/{c.length.stroke * 1e3:<8.0f} "
@@ -141,7 +140,7 @@ def _line(i: int, c) -> str:  # noqa: ANN001
             f"{c.motor.name} | {c.screw.name}, {c.length.length:g} m | {c.spring.name}{flag}")
 
 
-def _figure(cands, best, path: Path) -> None:  # noqa: ANN001
+def _figure(cands, best, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")

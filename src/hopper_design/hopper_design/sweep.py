@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw
+from hopper_sim.law_config import LawConfig
 from hopper_sim.model import ModelError, Phase, State
 from hopper_sim.params import MODEL_KEYS, HopperParams, ParameterError
-from hopper_sim.simulate import PaperGains, simulate_paper, steady_state
+from hopper_sim.simulate import simulate_paper, steady_state
 from hopper_sim.stability import NoCycleError, cycle_for_paper_law
 
 GAIN_KEYS = ("taubar", "kp", "kd")
@@ -67,7 +68,7 @@ def key(point: dict[str, float]) -> str:
     return ";".join(f"{k}={v!r}" for k, v in sorted(point.items()))
 
 
-def return_time(params: HopperParams, gains: PaperGains, p: float, pdot: float) -> float:
+def return_time(params: HopperParams, gains: LawConfig, p: float, pdot: float) -> float:
     """Time [s] the flight PD needs to bring the nut from its liftoff state back to its stop."""
     law = TorqueLaw.paper(params, gains.taubar, gains.kp, gains.kd, p_ref=params.p_min)
     sim = HybridSimulator(params, law)
@@ -86,14 +87,13 @@ def return_time(params: HopperParams, gains: PaperGains, p: float, pdot: float) 
     return math.inf
 
 
-def evaluate(point: dict[str, float], base: HopperParams, gains: PaperGains, drop: float,
+def evaluate(point: dict[str, float], base: HopperParams, gains: LawConfig, drop: float,
              duration: float) -> dict:
     """One sweep point: settle from the drop, then the cycle's multipliers and the return."""
     row: dict = {**point, **{m: math.nan for m in METRICS}, "status": "ok"}
     try:
         prm = base.replace(**{k: v for k, v in point.items() if k in MODEL_KEYS})
-        g = PaperGains(**{**gains.__dict__, **{k: v for k, v in point.items()
-                                               if k in GAIN_KEYS}})
+        g = gains.replace(**{k: v for k, v in point.items() if k in GAIN_KEYS})
         rows, sim = simulate_paper(prm, g, max(drop, prm.l0 + 1e-3), duration)
     except (ParameterError, ModelError) as exc:
         row["status"] = f"invalid: {exc}"
@@ -141,7 +141,7 @@ def _done_rows(path: Path, fields: list[str]) -> dict[str, dict]:
     return {key({k: float(r[k]) for k in fields[:fields.index("settled")]}): r for r in rows}
 
 
-def run(points: list[dict[str, float]], out: Path, base: HopperParams, gains: PaperGains,
+def run(points: list[dict[str, float]], out: Path, base: HopperParams, gains: LawConfig,
         drop: float, duration: float, workers: int | None = None,
         progress: Callable[[int, int, float], None] | None = None,
         stop_after: int | None = None, scheduler: str | None = None) -> tuple[list[dict], int]:
@@ -190,7 +190,7 @@ def run(points: list[dict[str, float]], out: Path, base: HopperParams, gains: Pa
     return [done[key(p)] for p in points if key(p) in done], n
 
 
-def bar(done: int, total: int, elapsed: float, stream=sys.stderr) -> None:  # noqa: ANN001
+def bar(done: int, total: int, elapsed: float, stream=sys.stderr) -> None:
     frac = done / total
     eta = elapsed / max(frac, 1e-9) - elapsed if done else float("nan")
     stream.write(f"\rsweep [{'#' * int(30 * frac):<30}] {done}/{total} points, "

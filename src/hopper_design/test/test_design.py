@@ -5,8 +5,9 @@ import yaml
 
 from hopper_design.catalog import CatalogError, load, parse
 from hopper_design.search import best_per_motor, one_stance, params_for, search
+from hopper_sim.law_config import LawConfig
 from hopper_sim.params import HopperParams
-from hopper_sim.simulate import PaperGains, simulate_paper
+from hopper_sim.simulate import simulate_paper
 
 CATALOG = Path(__file__).resolve().parents[1] / "config" / "catalog.yaml"
 
@@ -34,7 +35,7 @@ def test_one_stance_matches_a_hop_of_the_full_simulation():
     # the search's stance at the cycle's touchdown velocity adds what a hop of the paper's run
     # adds; the run's nut is still returning at touchdown (the search's sits on its stop)
     prm = HopperParams()
-    rows, _ = simulate_paper(prm, PaperGains(taubar=1.2), 0.70, 12.0)
+    rows, _ = simulate_paper(prm, LawConfig(taubar=1.2), 0.70, 12.0)
     last = rows[-1]
     r = one_stance(prm, last.touchdown_velocity, 1.2)
     assert r["energy"] == pytest.approx(last.motor_energy, rel=0.05)

@@ -4,13 +4,12 @@ import math
 import numpy as np
 import pytest
 
-from hopper_design.sweep import (SweepError, evaluate, grid, heatmaps, parse_axis, return_time,
-                                 run)
+from hopper_design.sweep import SweepError, evaluate, grid, heatmaps, parse_axis, return_time, run
+from hopper_sim.law_config import LawConfig
 from hopper_sim.params import HopperParams
-from hopper_sim.simulate import PaperGains
 from hopper_sim.stability import cycle_for_paper_law
 
-PRM, GAINS = HopperParams(), PaperGains(1.2, 80.0, 10.0)
+PRM, GAINS = HopperParams(), LawConfig(taubar=1.2, kp=80.0, kd=10.0)
 
 
 def test_a_point_agrees_with_the_stability_analysis_and_the_simulation():
@@ -28,7 +27,8 @@ def test_a_stiffer_flight_pd_returns_the_nut_sooner_and_lowers_the_minimum_heigh
     assert fast["min_hop_height"] < slow["min_hop_height"]
     # the minimum height is the apex of a flight exactly as long as the return
     assert fast["min_hop_height"] == pytest.approx(PRM.g * fast["return_time"] ** 2 / 8)
-    assert return_time(PRM, PaperGains(1.2, 160.0, 10.0), 0.0, 0.0) == 0.0  # already home
+    home = return_time(PRM, LawConfig(taubar=1.2, kp=160.0, kd=10.0), 0.0, 0.0)
+    assert home == 0.0  # already home
 
 
 def test_an_invalid_point_is_a_row_not_a_crash():

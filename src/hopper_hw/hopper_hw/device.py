@@ -8,9 +8,10 @@ the model). Axis 1 carries no motor: its encoder reports the body height, ``z / 
 turns (both encoders count from zero at z = 0 and p = 0, as after homing).
 
 The body hangs at the drop height, held, until axis 0 first enters closed loop; then it is let
-go (every run starts with the same drop). Device behaviour modelled: the watchdog (``config.enable_watchdog``, ``config.watchdog_timeout``)
-expiring in closed loop sets ``AXIS_ERROR_WATCHDOG_TIMER_EXPIRED`` and drops the axis to idle; a
-non-finite torque setpoint disarms with ``AXIS_ERROR_CONTROLLER_FAILED`` and
+go (every run starts with the same drop). Device behaviour modelled: the watchdog
+(``config.enable_watchdog``, ``config.watchdog_timeout``) expiring in closed loop sets
+``AXIS_ERROR_WATCHDOG_TIMER_EXPIRED`` and drops the axis to idle; a non-finite torque setpoint
+disarms with ``AXIS_ERROR_CONTROLLER_FAILED`` and
 ``CONTROLLER_ERROR_INVALID_INPUT_MODE`` (the emulator's choice of code: the firmware's own
 reaction to NaN is not documented); requesting closed loop while an error is set is refused
 (``AXIS_ERROR_INVALID_STATE``); ``sc`` clears every error.
@@ -177,7 +178,7 @@ class Device:
                 return axis
             if cmd == "f":
                 pos, vel = self.feedback(int(words[1]))
-                return "%f %f" % (pos, vel)
+                return f"{pos:f} {vel:f}"
             axis.last_feed = now
             if cmd == "c":
                 try:
@@ -257,7 +258,8 @@ class Device:
         if state == oa.AXIS_STATE_IDLE:
             a.current_state = oa.AXIS_STATE_IDLE
         elif state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL:
-            if a.error or a is not self.axes[0]:  # identity: AxisState compares by value  # axis 1 has no motor to close a loop on
+            # identity (AxisState compares by value); axis 1 has no motor to close a loop on
+            if a.error or a is not self.axes[0]:
                 a.error |= oa.AXIS_ERROR_INVALID_STATE
                 return
             a.current_state = oa.AXIS_STATE_CLOSED_LOOP_CONTROL

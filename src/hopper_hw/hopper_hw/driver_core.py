@@ -164,7 +164,7 @@ class LegDriver:
             self.next_status = now + self.config.status_period
             self._check_device()
 
-    def _exchange(self, fn, now: float) -> tuple[bool, object]:  # noqa: ANN001
+    def _exchange(self, fn, now: float) -> tuple[bool, object]:
         """One exchange with the device: a protocol error is counted and skips this sample or
         command; a link error loses the link. (True, result) or (False, None)."""
         try:

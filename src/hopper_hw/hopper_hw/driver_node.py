@@ -10,7 +10,6 @@ import time
 from dataclasses import fields
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from hopper_msgs.msg import LegSensors, PlantInfo, TorqueCommand
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -20,10 +19,12 @@ from std_srvs.srv import Trigger
 from hopper_hw import odrive_ascii as oa
 from hopper_hw.driver_core import DriverConfig, LegDriver
 from hopper_hw.motor import LinkError, ODriveAscii, SerialLink
-from hopper_sim import ros_convert as rc
+from hopper_msgs.msg import LegSensors, PlantInfo, TorqueCommand
+from hopper_runtime import codecs as rc
+from hopper_runtime.node import STREAM_QOS, declare, fail, spin
 from hopper_sim.command_gate import CommandGate
-from hopper_sim.node_params import (STREAM_QOS, ParameterError, declare, declare_model, fail,
-                                    spin)
+from hopper_sim.node_params import declare_model
+from hopper_sim.params import ParameterError
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 CONTROLLERS = ("odrive",)
@@ -76,7 +77,7 @@ class Driver(Node):
         self.flush_notices(was)
         if s is None:
             return
-        hdr = Header(stamp=rc.stamp_from_ns(stamp_ns), frame_id="hopper")
+        hdr = Header(stamp=rc.stamp_from_ns(stamp_ns), frame_id=rc.FRAME_ID)
         self.pub_sensors.publish(LegSensors(
             header=hdr, body_height=s.z, actuator_length=s.p, motor_velocity=s.omega,
             leg_length=math.nan, motor_torque=s.applied, commanded_torque=s.commanded))

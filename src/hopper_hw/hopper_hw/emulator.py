@@ -36,7 +36,7 @@ class DeviceClock:
     ``c 0`` was waiting behind it). ``resume()`` takes a gap that the device is meant to live
     through (``--latency``) without excusing it."""
 
-    def __init__(self, device: Device, clock=time.monotonic) -> None:  # noqa: ANN001
+    def __init__(self, device: Device, clock=time.monotonic) -> None:
         self.device, self._clock = device, clock
         self.start = clock()
         self.last = 0.0
@@ -128,7 +128,7 @@ def serve(args: argparse.Namespace) -> int:
     pty: Pty | None = Pty(link)
     print(f"emulated ODrive on {pty.path}" + (f" (link {link})" if link else ""), flush=True)
     if args.rt_priority:
-        from hopper_sim.sched import fifo_process
+        from hopper_runtime.sched import fifo_process
 
         try:
             fifo_process(args.rt_priority)

@@ -136,7 +136,7 @@ def format_value(value: object) -> str:
         return "1" if value else "0"
     if isinstance(value, int):
         return str(value)
-    return "%f" % float(value)
+    return f"{float(value):f}"
 
 
 def describe_axis_error(code: int) -> str:

@@ -58,5 +58,6 @@ def test_feedback_needs_two_finite_numbers(text):
 def test_values_print_like_the_device_and_errors_are_named():
     assert [oa.format_value(v) for v in (True, 8, 0.1)] == ["1", "8", "0.100000"]
     assert oa.describe_axis_error(0x800) == "WATCHDOG_TIMER_EXPIRED"
-    assert oa.describe_axis_error(0x801 | 0x10000) == "INVALID_STATE|WATCHDOG_TIMER_EXPIRED|0x10000"
+    assert (oa.describe_axis_error(0x801 | 0x10000)
+            == "INVALID_STATE|WATCHDOG_TIMER_EXPIRED|0x10000")
     assert oa.describe_axis_error(0) == "none"

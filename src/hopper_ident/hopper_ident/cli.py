@@ -15,7 +15,7 @@ from hopper_sim.params import ParameterError, params_from_yaml
 ALIASES = {"Fp": "F_p", "Fz": "F_z", "Fa": "F_a", "Fn": "F_a", "F_n": "F_a"}
 
 
-def add_subcommands(sub: argparse._SubParsersAction, default_config) -> None:  # noqa: ANN001
+def add_subcommands(sub: argparse._SubParsersAction, default_config) -> None:
     c = sub.add_parser("compare", help="replay a bag's torque through the model, per-hop errors")
     c.add_argument("bag", help="rosbag2 directory or .mcap file")
     c.add_argument("--params", help="model YAML (default: the embedded configuration)")
@@ -37,7 +37,7 @@ def add_subcommands(sub: argparse._SubParsersAction, default_config) -> None:  #
     i.set_defaults(func=lambda a: _identify(a, default_config))
 
 
-def _load(args: argparse.Namespace, default_config):  # noqa: ANN001, ANN202
+def _load(args: argparse.Namespace, default_config):
     from hopper_ident.replay import from_bag
 
     cfg = Path(args.params) if args.params else default_config()
@@ -53,9 +53,9 @@ def _load(args: argparse.Namespace, default_config):  # noqa: ANN001, ANN202
     return cfg, params, rec
 
 
-def _compare(args: argparse.Namespace, default_config) -> int:  # noqa: ANN001
-    from hopper_bag.analysis import AnalysisError
+def _compare(args: argparse.Namespace, default_config) -> int:
     from hopper_bag.repair import BagError
+    from hopper_ident.analysis import AnalysisError
     from hopper_ident.compare import compare
 
     out = Path(args.out) if args.out else Path(str(Path(args.bag)) + "_compare")
@@ -96,9 +96,9 @@ def _compare(args: argparse.Namespace, default_config) -> int:  # noqa: ANN001
     return 0
 
 
-def _identify(args: argparse.Namespace, default_config) -> int:  # noqa: ANN001
-    from hopper_bag.analysis import AnalysisError
+def _identify(args: argparse.Namespace, default_config) -> int:
     from hopper_bag.repair import BagError
+    from hopper_ident.analysis import AnalysisError
     from hopper_ident.identify import IdentifyError, check_names, identify
     from hopper_ident.report import before_after_figure, write_yaml
 

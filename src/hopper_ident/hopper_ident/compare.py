@@ -13,9 +13,16 @@ from pathlib import Path
 
 import numpy as np
 
-from hopper_bag.analysis import Hop, hop_table
-from hopper_ident.replay import (Recording, Trace, local_state, replay, require_hops, torque_lag,
-                                 with_lag)
+from hopper_ident.analysis import Hop, hop_table
+from hopper_ident.replay import (
+    Recording,
+    Trace,
+    local_state,
+    replay,
+    require_hops,
+    torque_lag,
+    with_lag,
+)
 from hopper_ident.report import finish_figure
 from hopper_sim import model
 from hopper_sim.model import Phase, State

@@ -24,8 +24,14 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
-from hopper_ident.replay import (Recording, local_state, require_hops, safe_replay, torque_lag,
-                                 with_lag)
+from hopper_ident.replay import (
+    Recording,
+    local_state,
+    require_hops,
+    safe_replay,
+    torque_lag,
+    with_lag,
+)
 from hopper_sim.model import State
 from hopper_sim.params import MODEL_KEYS, HopperParams, ParameterError
 
@@ -132,7 +138,7 @@ class FitResult:
 
 def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAULT_FIT,
              workers: int | None = None, max_hops: int | None = None,
-             progress=None) -> FitResult:  # noqa: ANN001
+             progress=None) -> FitResult:
     """Fit ``names`` (starting from ``base``) to the recording; see the module docstring."""
     names = check_names(list(names))
     if max_hops is not None and max_hops < MIN_HOPS:
@@ -219,7 +225,7 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
     return result
 
 
-def _summarise(sol, ev: Evaluator, theta0: np.ndarray, lo: list[float],  # noqa: ANN001
+def _summarise(sol, ev: Evaluator, theta0: np.ndarray, lo: list[float],
                scale: np.ndarray, rms_before: tuple[float, float],
                rms_after: tuple[float, float], calls: int) -> FitResult:
     """Estimates, intervals from the Gauss-Newton covariance and the identifiability verdicts.
@@ -269,8 +275,8 @@ def _summarise(sol, ev: Evaluator, theta0: np.ndarray, lo: list[float],  # noqa:
         segments=list(ev.segments), x0=sol.x[ng:].reshape(-1, 4))
 
 
-def _sensitivity(fun, theta: np.ndarray, ev: Evaluator,  # noqa: ANN001
-                 channel_rms) -> dict[str, tuple[float, float]]:  # noqa: ANN001
+def _sensitivity(fun, theta: np.ndarray, ev: Evaluator,
+                 channel_rms) -> dict[str, tuple[float, float]]:
     """RMS change of the replayed z and p [m] when each parameter grows by 10 % (or by 0.1 of
     its unit where it is zero), the hops' initial states held."""
     base = fun(theta)

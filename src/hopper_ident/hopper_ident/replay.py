@@ -5,7 +5,7 @@ that *ends* at that sample (the simulator's held command; the hardware driver's 
 to the motor), so the input over ``[t_k, t_k+1]`` is the torque reported by sample ``k + 1``. The
 controller is not re-run: the replay is open loop, as in the paper's model validation (Section 6).
 
-Pure: no ROS graph; the bag is read with :mod:`hopper_bag.analysis`.
+Pure: no ROS graph; the bag is read with :mod:`hopper_ident.analysis`.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hopper_bag.analysis import AnalysisError, Run, estimate, gaps, load
 from hopper_control.estimator import EventKind
+from hopper_ident.analysis import AnalysisError, Run, estimate, gaps, load
 from hopper_sim import model
 from hopper_sim.hybrid import HybridSimulator
 from hopper_sim.model import ModelError, Phase, State

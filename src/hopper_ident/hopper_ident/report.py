@@ -31,7 +31,7 @@ def write_yaml(out: Path, base_cfg: Path, fit: FitResult, bag: str) -> None:
         for s in hits or ["/**"]:
             data.setdefault(s, {"ros__parameters": {}})["ros__parameters"][name] = float(value)
     lines = [f"# Identified by ./hopper identify from {bag} on "
-             f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
+             f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC",
              f"# starting from {base_cfg}; {fit.hops} hops, residual RMS z "
              f"{fit.rms_after[0] * 1e3:.4f} mm, p {fit.rms_after[1] * 1e3:.5f} mm"]
     for n in fit.names:
@@ -73,7 +73,7 @@ def before_after_figure(rec: Recording, start: HopperParams, fit: FitResult,
     return finish_figure(fig, ax, path)
 
 
-def finish_figure(fig, axes, path: Path) -> Path:  # noqa: ANN001
+def finish_figure(fig, axes, path: Path) -> Path:
     """Shared time axis label, legends, layout; saved and closed."""
     import matplotlib.pyplot as plt
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hopper_bag.analysis import Run
+from hopper_ident.analysis import Run
 from hopper_sim import model
 from hopper_sim.hybrid import HybridSimulator
 from hopper_sim.model import Phase, State

@@ -5,8 +5,17 @@ import pytest
 from ident_synth import make_run
 
 from hopper_ident.compare import compare, match, measured_hops, model_hops, replay_run
-from hopper_ident.replay import (ReplayError, from_run, hop_segments, input_lag, local_state,
-                                 replay, require_hops, torque_lag, with_lag)
+from hopper_ident.replay import (
+    ReplayError,
+    from_run,
+    hop_segments,
+    input_lag,
+    local_state,
+    replay,
+    require_hops,
+    torque_lag,
+    with_lag,
+)
 from hopper_sim.model import Phase, State
 from hopper_sim.params import HopperParams
 

@@ -19,7 +19,6 @@ stance_motor_work`` (the state after the event). Status codes: :data:`STATUS`.
 
 from __future__ import annotations
 
-
 import numpy as np
 from numba import njit, prange
 
@@ -134,7 +133,7 @@ def _mode_key(phase: int, cz: int, cp: int, piece: int) -> int:
 
 
 @njit(cache=True)
-def _new_store():  # noqa: ANN202
+def _new_store():
     """The modes one run has built, by index: slot[mode key] -> index (-1: not built); A,
     guards, their number and kinds, applied torque row, holding-force rows and whether they
     apply, grid powers P and cumulative motor-work forms C, the series order,
@@ -164,7 +163,7 @@ def _slip_guards(G: np.ndarray, kinds: np.ndarray, n: int, hold: np.ndarray, mag
 
 
 @njit(cache=True)
-def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,  # noqa: ANN001
+def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,
           piece: int, h: float) -> int:
     """Index of the mode (built on first use, as hybrid.HybridSimulator._build_mode); -1 if the
     store is full, -2 if its series does not converge on the grid step."""
@@ -438,7 +437,7 @@ def _consistent(A_: np.ndarray, HZ: np.ndarray, HP: np.ndarray, KEY: np.ndarray,
 
 
 @njit(cache=True)
-def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,  # noqa: ANN001
+def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
             y: np.ndarray, h: float) -> int:
     """hybrid.HybridSimulator._select_mode: the mode consistent at y (ties looked ahead)."""
     slot, A_, HZ, HP, KEY = st[0], st[1], st[6], st[7], st[12]
@@ -673,7 +672,7 @@ def _guard_series(GS: np.ndarray, y: np.ndarray, order: int, n_g: int, cT: np.nd
 @njit(cache=True, fastmath=FAST)
 def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
              GP: np.ndarray, GAP: np.ndarray, C: np.ndarray, S: np.ndarray, GS: np.ndarray,
-             tau: np.ndarray, r: float):  # noqa: ANN201
+             tau: np.ndarray, r: float):
     """_kernel.advance_mode step for step (the same grid jumps, brackets, grazing checks and
     bisection), with the small products written as loops and only the motor-work form.
     A second copy on purpose (different arithmetic, the single run's kernel left as it is): a

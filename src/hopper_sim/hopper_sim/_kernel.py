@@ -98,7 +98,7 @@ def _poly(V: np.ndarray, t: float) -> np.ndarray:
 @njit(cache=True)
 def advance_mode(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
                  GP: np.ndarray, GAP: np.ndarray, C: np.ndarray, S: np.ndarray, GS: np.ndarray,
-                 Qm: np.ndarray, Qd: np.ndarray):  # noqa: ANN201
+                 Qm: np.ndarray, Qd: np.ndarray):
     """Advance from ``y0`` at ``t0`` towards ``t_end`` in one mode.
 
     Returns (event, t, y, motor_work, damping_loss, hits): ``event`` is False when ``t_end`` was

@@ -99,7 +99,7 @@ class Ledger:
 
 class Event(NamedTuple):
     t: float
-    kind: str        # touchdown, liftoff, apex, bottom, stick_z, slip_z, stick_p, slip_p, stop, ...
+    kind: str  # touchdown, liftoff, apex, bottom, stick_z, slip_z, stick_p, slip_p, stop, ...
     before: State
     after: State
     stance_work: float = math.nan  # J, stance motor work up to this instant (the ledger's
@@ -261,24 +261,29 @@ class HybridSimulator:
         guards = [_e(Z) - prm.l0 * _e(ONE)] if cz != LOCK else [hold[0]]
         kinds = ["contact"] if cz != LOCK else ["unlock"]
         if cz in (1, -1):  # always: apex and bottom are events even without friction
-            guards.append(_e(ZD)); kinds.append("vel_z")
+            guards.append(_e(ZD))
+            kinds.append("vel_z")
         if cz == STUCK:
             guards += [hold[0] - fz_mag * _e(ONE), hold[0] + fz_mag * _e(ONE)]
             kinds += ["slip_z", "slip_z"]
         if cp in (1, -1):
-            guards.append(_e(P) - prm.p_min * _e(ONE)); kinds.append("stop")
+            guards.append(_e(P) - prm.p_min * _e(ONE))
+            kinds.append("stop")
             if fp_mag > 0:
-                guards.append(_e(PD)); kinds.append("vel_p")
+                guards.append(_e(PD))
+                kinds.append("vel_p")
         if cp == STUCK:
             guards += [hold[1] - fp_mag * _e(ONE), hold[1] + fp_mag * _e(ONE)]
             kinds += ["slip_p", "slip_p"]
         if cp == STOP:
-            guards.append(hold[1]); kinds.append("release")
+            guards.append(hold[1])
+            kinds.append("release")
         for other in ("law", *self._limit_pieces):
             if other != piece:
                 diff = tau - self._piece_vector(phase, other)
                 if np.any(diff):
-                    guards.append(diff); kinds.append("torque")
+                    guards.append(diff)
+                    kinds.append("torque")
         q_motor = np.outer(tau, _e(PD)) / prm.r
         q_motor = 0.5 * (q_motor + q_motor.T)
         q_damp = c * np.outer(damp_rate, damp_rate)

@@ -1,8 +1,8 @@
 """Model parameters of the McGill hopper (Rad, Gregorio, Buehler 1993, Table 1).
 
-All values are SI. Derived quantities (``r``, ``alpha``, ``mu``, ...) are computed, never taken from
-the paper's Table 1 where it is wrong: Table 1 prints ``alpha = 0.34 kg m``, which is ``J / r``;
-the definition ``alpha = J / r**2 + m_n`` gives about 426 kg (reading notes, erratum 1).
+All values are SI. Derived quantities (``r``, ``alpha``, ``mu``, ...) are computed, never taken
+from the paper's Table 1 where it is wrong: Table 1 prints ``alpha = 0.34 kg m``, which is
+``J / r``; the definition ``alpha = J / r**2 + m_n`` gives about 426 kg (reading notes, erratum 1).
 """
 
 from __future__ import annotations

@@ -7,26 +7,34 @@ import time
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from hopper_msgs.msg import (HopperState, HopSummary, LegSensors, PhaseEvent, PlantInfo,
-                             TorqueCommand)
-from rclpy.node import Node
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
-from hopper_sim import ros_convert as rc
+from hopper_msgs.msg import (
+    HopperState,
+    HopSummary,
+    LegSensors,
+    PhaseEvent,
+    PlantInfo,
+    TorqueCommand,
+)
+from hopper_runtime import codecs as rc
+from hopper_runtime.loop import HotPublisher
+from hopper_runtime.node import STREAM_QOS, declare, declare_lease, fail, spin, watch_qos
+from hopper_runtime.wire import split_ns
+from hopper_sim import ros_convert
 from hopper_sim.command_gate import CommandGate
 from hopper_sim.hybrid import HybridSimulator
-from hopper_sim.graph_loop import HotPublisher
 from hopper_sim.model import ModelError, State
+from hopper_sim.node_params import declare_model
+from hopper_sim.params import ParameterError
 from hopper_sim.peers import Peer
-from hopper_sim.node_params import (STREAM_QOS, ParameterError, declare, declare_lease,
-                                    declare_model, fail, spin, watch_qos)
 from hopper_sim.recorder_pace import RecorderPace
 from hopper_sim.sensors import SensorModel, SensorSampler
-from hopper_sim.wire import split_ns
 
 FRAME = rc.FRAME_ID.encode()
 
@@ -35,7 +43,7 @@ LOOK_AFTER = 0.01  # s of wall time waiting for a command before the plant looks
 
 
 class Plant(Node):
-    def __init__(self, **options) -> None:  # noqa: ANN003 - rclpy Node options
+    def __init__(self, **options) -> None:
         super().__init__("plant", **options)
         try:
             self.params = declare_model(self)
@@ -82,7 +90,7 @@ class Plant(Node):
         self.pub_info = self.create_publisher(PlantInfo, "/hopper/plant_info", latched)
         cmd_sub = self.create_subscription(TorqueCommand, "/hopper/torque_command",
                                            self.on_command, STEP_QOS, raw=True)
-        # commands skip the executor (node_params.spin): in lockstep they pace the plant; in
+        # commands skip the executor (hopper_runtime.loop): in lockstep they pace the plant; in
         # realtime the 1 kHz tick and the command both go through the same loop, which cut the
         # share of commands later than one period from 29 % to 5 % here (bench_graph.py)
         self.hot_subscriptions = [cmd_sub]
@@ -142,7 +150,7 @@ class Plant(Node):
         ns = int(round(t * 1e9))
         sec, nanosec = split_ns(ns)
         applied = self.sim.applied_torque()
-        # the sensor sample first, as CDR bytes (hopper_sim.wire): the estimator works on it
+        # the sensor sample first, as CDR bytes (hopper_runtime.wire): the estimator works on it
         # while the plant publishes the rest
         self.sample = rc.SENSORS.encode(sec, nanosec, FRAME, z, p, omega, leg, applied,
                                         float(self.sim.y[5]))
@@ -159,9 +167,9 @@ class Plant(Node):
             return
         hdr = rc.header(t)
         if truth:
-            self.pub_truth.publish(rc.state_msg(hdr, x, self.sim.phase, self.sim.hops))
+            self.pub_truth.publish(ros_convert.state_msg(hdr, x, self.sim.phase, self.sim.hops))
         if joints:
-            self.pub_joints.publish(rc.joint_state_msg(hdr, x, applied))
+            self.pub_joints.publish(ros_convert.joint_state_msg(hdr, x, applied))
         if clock:
             self.pub_clock.publish(Clock(clock=hdr.stamp))
 
@@ -176,7 +184,7 @@ class Plant(Node):
 
     def on_command(self, data: bytes) -> None:
         """Lockstep: a command for the current sample advances the plant; realtime: hold it.
-        (The subscription is raw: ``data`` is the TorqueCommand's CDR, see hopper_sim.wire.)"""
+        (The subscription is raw: ``data`` is the TorqueCommand's CDR, see hopper_runtime.wire.)"""
         sec, nanosec, _frame, torque = rc.COMMAND.decode(data)
         ok = self.gate.valid(torque)
         stamp = sec * 1_000_000_000 + nanosec

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from hopper_sim.hybrid import Event, HybridSimulator, TorqueLaw
+from hopper_sim.law_config import LawConfig
 from hopper_sim.model import ModelError, Phase, State
 from hopper_sim.params import HopperParams
 
@@ -36,21 +37,6 @@ class HopRecord:
     def as_dict(self) -> dict[str, float | int]:
         return asdict(self)
 
-
-@dataclass(frozen=True)
-class PaperGains:
-    """The paper's open-loop law: stance ``taubar (1 - omega/omega_hat)``, flight PD on p."""
-
-    taubar: float = 1.0   # Nm, stance torque level (0 <= taubar < tau_hat)
-    kp: float = 80.0      # Nm/m, flight PD stiffness on actuator length p
-    kd: float = 10.0      # Nm s/m, flight PD damping on pdot
-
-    def validate(self, params: HopperParams) -> None:
-        if not 0.0 <= self.taubar < params.tau_hat:
-            raise ModelError(f"taubar = {self.taubar}: allowed range is [0, {params.tau_hat}) Nm "
-                             "(below the stall torque tau_hat)")
-        if self.kp < 0 or self.kd < 0:
-            raise ModelError(f"kp = {self.kp}, kd = {self.kd}: gains must be >= 0")
 
 
 class HopTracker:
@@ -98,15 +84,16 @@ class HopTracker:
                 self._open["apex"] = ev.after.z
 
 
-def simulate_paper(params: HopperParams, gains: PaperGains, drop_height: float,
+def simulate_paper(params: HopperParams, gains: LawConfig, drop_height: float,
                    duration: float, sample_period: float = 1e-3
                    ) -> tuple[list[HopRecord], HybridSimulator]:
-    """Drop from rest at ``drop_height`` (p at its stop) and hop with the paper's law.
+    """Drop from rest at ``drop_height`` (p at its stop) and hop with the paper's law (its
+    ``taubar``, ``kp`` and ``kd`` from ``gains``).
 
     Peak power and torque are taken at ``sample_period`` steps in stance; everything else is from
     the exactly located events and the exact energy ledger.
     """
-    gains.validate(params)
+    gains.check(params)
     if drop_height < params.l0:
         raise ModelError(f"drop_height = {drop_height} m: allowed range is [l0 = {params.l0} m, "
                          "inf): the drop starts in flight")

@@ -70,7 +70,7 @@ def find_cycle(params: HopperParams, law: TorqueLaw, guess: np.ndarray, tol: flo
     """Newton on ``P(w) - w`` with a central-difference Jacobian."""
     pmap = ReturnMap(params, law)
     w = np.asarray(guess, dtype=float)
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007 (the count is returned)
         f = pmap(w) - w
         jac = _jacobian(pmap, w, step)
         dw = np.linalg.solve(jac - np.eye(3), -f)

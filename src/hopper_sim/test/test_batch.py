@@ -88,11 +88,12 @@ def test_per_hop_motor_energy_is_the_work_between_touchdown_and_liftoff():
     instants, as the batch kernel (an independent implementation) records it at each event.
     It used to read the ledger at the end of the advance call that held the touchdown, up to
     10 ms into the stance, and was off by up to 0.08 J (0.7 %) a hop."""
-    from hopper_sim.simulate import PaperGains, simulate_paper
+    from hopper_sim.law_config import LawConfig
+    from hopper_sim.simulate import simulate_paper
 
     prm = HopperParams()
     for taubar in (0.9, 1.2, 1.5):
-        g = PaperGains(taubar=taubar)
+        g = LawConfig(taubar=taubar)
         rows, _ = simulate_paper(prm, g, 0.7, 6.0)
         law = TorqueLaw.paper(prm, g.taubar, g.kp, g.kd, p_ref=prm.p_min)
         ev = simulate_batch([prm], [law], [State(0.7, 0.0, prm.p_min, 0.0)], 6.0).events[0]

@@ -8,10 +8,11 @@ from numpy.testing import assert_allclose
 
 from hopper_sim import model
 from hopper_sim.hybrid import LOCK, STUCK, HybridSimulator, TorqueLaw
+from hopper_sim.law_config import LawConfig
 from hopper_sim.model import ModelError, Phase, State
 from hopper_sim.params import HopperParams, ParameterError, params_from_yaml
 from hopper_sim.reference import paper_torque, simulate_reference
-from hopper_sim.simulate import PaperGains, simulate_paper
+from hopper_sim.simulate import simulate_paper
 
 TABLE1 = HopperParams()
 
@@ -39,7 +40,7 @@ def test_drop_below_leg_length_is_refused():
     with pytest.raises(ModelError, match="below the leg length"):
         sim.reset(State(0.5, 0.0, 0.0, 0.0), Phase.FLIGHT)
     with pytest.raises(ModelError, match="drop_height"):
-        simulate_paper(TABLE1, PaperGains(), 0.5, 1.0)
+        simulate_paper(TABLE1, LawConfig(), 0.5, 1.0)
 
 
 def test_yaml_wildcard_and_node_sections(tmp_path):
@@ -177,7 +178,7 @@ def test_zero_torque_drop_comes_to_rest_on_its_spring():
 
 
 def test_too_weak_a_stance_push_ends_at_rest_on_the_leg_stop_not_in_an_event_storm():
-    rows, sim = simulate_paper(TABLE1, PaperGains(taubar=0.6), 0.70, 12.0)
+    rows, sim = simulate_paper(TABLE1, LawConfig(taubar=0.6), 0.70, 12.0)
     assert sim.phase == Phase.STANCE and sim.mode_key[1] == LOCK
     assert len(sim.events) < 400
     assert rows[-1].apex_height - TABLE1.l0 < 1e-3
@@ -185,7 +186,7 @@ def test_too_weak_a_stance_push_ends_at_rest_on_the_leg_stop_not_in_an_event_sto
 
 @pytest.mark.parametrize("taubar", [0.9, 1.2, 1.5])
 def test_agrees_with_independent_slow_integrator_over_ten_hops(taubar):
-    gains = PaperGains(taubar=taubar)
+    gains = LawConfig(taubar=taubar)
     rows, _ = simulate_paper(TABLE1, gains, 0.70, 6.0)
     ref = simulate_reference(TABLE1, State(0.70, 0.0, 0.0, 0.0), 6.0,
                              paper_torque(TABLE1, taubar, gains.kp, gains.kd), rtol=1e-10)
@@ -199,7 +200,7 @@ def test_agrees_with_independent_slow_integrator_over_ten_hops(taubar):
 
 
 def test_steady_hopping_at_the_default_operating_point():
-    rows, sim = simulate_paper(TABLE1, PaperGains(), 0.70, 20.0)
+    rows, sim = simulate_paper(TABLE1, LawConfig(), 0.70, 20.0)
     last = rows[-5:]
     apexes = [r.apex_height for r in last]
     assert max(apexes) - min(apexes) < 1e-3
@@ -214,7 +215,7 @@ def test_per_hop_peak_torque_includes_the_touchdown_instant():
     so the paper law gives more than taubar). simulate_paper's peak must agree with a run
     sampled every 10 us; it used to start from the torque up to 10 ms into the stance and read
     1.247 Nm for hop 2 where 1.305 Nm is right."""
-    prm, g = HopperParams(), PaperGains(taubar=1.2)
+    prm, g = HopperParams(), LawConfig(taubar=1.2)
     rows, _ = simulate_paper(prm, g, 0.7, 2.0)
     sim = HybridSimulator(prm, TorqueLaw.paper(prm, g.taubar, g.kp, g.kd, p_ref=prm.p_min))
     sim.reset(State(0.7, 0.0, prm.p_min, 0.0))

@@ -5,10 +5,11 @@ import pytest
 from numpy.testing import assert_allclose
 
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw
+from hopper_sim.law_config import LawConfig
 from hopper_sim.model import Phase, State
 from hopper_sim.params import HopperParams
+from hopper_sim.simulate import simulate_paper
 from hopper_sim.stability import NoCycleError, ReturnMap, cycle_for_paper_law
-from hopper_sim.simulate import PaperGains, simulate_paper
 
 PRM = HopperParams()
 
@@ -22,7 +23,7 @@ def test_fixed_point_is_a_fixed_point_and_matches_steady_hopping(cycle):
     assert cycle.residual < 1e-9
     law = TorqueLaw.paper(PRM, 1.2, 80.0, 10.0, p_ref=PRM.p_min)
     assert_allclose(ReturnMap(PRM, law)(cycle.fixed_point), cycle.fixed_point, atol=1e-9)
-    rows, _ = simulate_paper(PRM, PaperGains(1.2, 80.0, 10.0), 0.70, 90.0)
+    rows, _ = simulate_paper(PRM, LawConfig(taubar=1.2, kp=80.0, kd=10.0), 0.70, 90.0)
     assert abs(rows[-1].apex_height - cycle.apex_height) < 1e-4  # long run ends on the cycle
     assert abs(rows[-1].touchdown_velocity - cycle.fixed_point[0]) < 1e-3
     assert cycle.stable

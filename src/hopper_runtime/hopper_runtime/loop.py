@@ -36,7 +36,7 @@ LOCAL_BATCH = 32  # in-process deliveries between two looks at DDS (timers, serv
 RCLPY_TESTED = ("7.1.",)  # rclpy releases whose internals this loop was written against
 
 
-def check_rclpy(logger) -> None:  # noqa: ANN001
+def check_rclpy(logger) -> None:
     """Warn when the installed rclpy is not a release this loop was tested with."""
     from importlib.metadata import PackageNotFoundError, version
 
@@ -56,7 +56,7 @@ class HotPublisher:
     """A publisher of CDR bytes on the hot path. Alone in its process it is the plain rclpy
     publisher; among composed nodes :class:`HotLoop` gives it the local subscriptions."""
 
-    def __init__(self, publisher) -> None:  # noqa: ANN001
+    def __init__(self, publisher) -> None:
         self.publisher = publisher
         self.topic_name = publisher.topic_name
         self.local: list = []  # (deliver, target) of the raw hot subscriptions in-process
@@ -79,7 +79,7 @@ class HotPublisher:
 class HotLoop:
     """Serve ``nodes`` (built, in one context) until ``stop`` is non-empty or rclpy shuts down."""
 
-    def __init__(self, nodes: list, executor) -> None:  # noqa: ANN001
+    def __init__(self, nodes: list, executor) -> None:
         self.nodes = nodes
         self.executor = executor
         self.subs = [s for n in nodes for s in n.subscriptions]
@@ -110,7 +110,7 @@ class HotLoop:
                                                                                  [])]
 
     @staticmethod
-    def _from_dds(callback, echoes: deque):  # noqa: ANN001, ANN205
+    def _from_dds(callback, echoes: deque):
         def take(data: bytes) -> None:
             if echoes and data in echoes:
                 # DDS delivers one writer's samples in order: a copy that was skipped (sent
@@ -127,7 +127,7 @@ class HotLoop:
         if echoed:
             echoes.append(data)
 
-    def _take(self, sub) -> None:  # noqa: ANN001
+    def _take(self, sub) -> None:
         while True:
             taken = sub.handle.take_message(sub.msg_type, sub.raw)
             if taken is None:

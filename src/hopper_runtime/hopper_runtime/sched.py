@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import os
 
-from hopper_sim.params import ParameterError
-
 
 def parse_cpus(text: str, name: str = "cpus") -> set[int] | None:
     """A CPU list as ``taskset -c`` writes it ('1', '0,2', '0-3', '0-1,3') -> the set of CPUs;
@@ -23,12 +21,12 @@ def parse_cpus(text: str, name: str = "cpus") -> set[int] | None:
     except ValueError:
         cpus = set()
     if not cpus or not cpus <= set(allowed):
-        raise ParameterError(f"{name} = {text!r}: allowed: CPUs of {have} (this machine's, as "
+        raise ValueError(f"{name} = {text!r}: allowed: CPUs of {have} (this machine's, as "
                              "'1', '0,2' or '0-3'), or '' for no pinning")
     return cpus
 
 
-def cpu_text(cpus) -> str:  # noqa: ANN001
+def cpu_text(cpus) -> str:
     """[0, 1, 2, 5] -> '0-2,5'."""
     out, run = [], []
     for c in sorted(cpus):

@@ -21,7 +21,6 @@ from hopper_sim import model
 from hopper_sim.model import Phase, State
 from hopper_sim.params import HopperParams
 
-
 # A lost sample (a gap) leaves a longer period. The simulator's period is exact, so 1.5 periods is
 # a gap there; a driver's period jitters, and it holds its last torque for up to its host command
 # timeout (20 ms by default), so only longer periods are gaps there.
@@ -212,7 +211,7 @@ def _compare(hops: list[Hop], summaries: list[dict]) -> list[dict]:
     return rows
 
 
-def _figures(run: Run, phase, zdot, power, hops, out: Path) -> list[str]:  # noqa: ANN001
+def _figures(run: Run, phase, zdot, power, hops, out: Path) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -221,12 +220,12 @@ def _figures(run: Run, phase, zdot, power, hops, out: Path) -> list[str]:  # noq
     prm, t = run.params, run.t
     names = []
 
-    def shade(ax):  # noqa: ANN001, ANN202
+    def shade(ax):
         st = phase == Phase.STANCE
         ax.fill_between(t, 0, 1, where=st, transform=ax.get_xaxis_transform(), color="0.9",
                         label="stance (estimated)")
 
-    def save(fig, name):  # noqa: ANN001, ANN202
+    def save(fig, name):
         fig.tight_layout()
         fig.savefig(out / name, dpi=110)
         plt.close(fig)
@@ -250,7 +249,7 @@ def _figures(run: Run, phase, zdot, power, hops, out: Path) -> list[str]:  # noq
     grav = np.array([model.gravitational_energy(s, f, prm) for s, f in zip(x, ph)])
     spring = np.array([model.spring_energy(s, f, prm) for s, f in zip(x, ph)])
     grav0 = grav - prm.m_bnt * prm.g * prm.l0
-    def series(name, title, ylabel, curves):  # noqa: ANN001, ANN202
+    def series(name, title, ylabel, curves):
         """A time plot with stance shaded; curves are (values, label or None, style kwargs)."""
         fig, ax = plt.subplots(figsize=(9, 4))
         shade(ax)

@@ -32,7 +32,7 @@ class FlatCodec:
     ``(sec, nanosec, frame_id, *values)``; ``frame_id`` is ``bytes`` (UTF-8, no NUL) and the
     values follow the message's field order (``fields``)."""
 
-    def __init__(self, msg_type) -> None:  # noqa: ANN001
+    def __init__(self, msg_type) -> None:
         types = msg_type.get_fields_and_field_types()
         names = list(types)
         if not names or names[0] != "header" or types["header"] != "std_msgs/Header":
@@ -62,7 +62,7 @@ class FlatCodec:
                                      struct.Struct(f"<4xiI4x{n}sx{rest}"))
         return layout
 
-    def encode(self, sec: int, nanosec: int, frame_id: bytes, *values) -> bytes:  # noqa: ANN002
+    def encode(self, sec: int, nanosec: int, frame_id: bytes, *values) -> bytes:
         n = len(frame_id)
         packing = (self._layouts.get(n) or self._layout(n))[0]
         return packing.pack(_CDR_LE, sec, nanosec, n + 1, frame_id, *values)

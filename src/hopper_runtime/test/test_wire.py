@@ -6,18 +6,18 @@ import struct
 
 import pytest
 from builtin_interfaces.msg import Time
-from hopper_msgs.msg import HopperState, LegSensors, PlantInfo, TorqueCommand
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
 
-from hopper_sim.wire import FlatCodec, split_ns
+from hopper_msgs.msg import HopperState, LegSensors, PlantInfo, TorqueCommand
+from hopper_runtime.wire import FlatCodec, split_ns
 
 FRAMES = ["", "a", "ab", "abc", "hop", "hopp", "hoppe", "hopper", "hopper_", "hopper_leg",
           "base_link_of_the_leg", "bein_\u00fcber"]
 TYPES = [LegSensors, HopperState, TorqueCommand]
 
 
-def _value(rng: random.Random, typ: str):  # noqa: ANN202
+def _value(rng: random.Random, typ: str):
     if typ == "double":
         return rng.choice([rng.uniform(-1e3, 1e3), -0.0, math.inf, -math.inf, 1e-300, math.nan])
     if typ == "uint8":
@@ -27,11 +27,11 @@ def _value(rng: random.Random, typ: str):  # noqa: ANN202
     raise AssertionError(typ)
 
 
-def _same(a, b) -> bool:  # noqa: ANN001
+def _same(a, b) -> bool:
     return (math.isnan(a) and math.isnan(b)) if isinstance(a, float) and a != a else a == b
 
 
-def _sample(msg_type, rng: random.Random, frame: str):  # noqa: ANN001, ANN202
+def _sample(msg_type, rng: random.Random, frame: str):
     types = msg_type.get_fields_and_field_types()
     values = [_value(rng, types[f]) for f in list(types)[1:]]
     sec, nanosec = rng.randrange(-2 ** 31, 2 ** 31), rng.randrange(10 ** 9)

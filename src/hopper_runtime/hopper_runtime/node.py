@@ -1,0 +1,169 @@
+"""A hopper node's main and the parameters every node has (ROS edge).
+
+:func:`spin` / :func:`spin_nodes` are the nodes' ``main``: build the nodes, apply the ``cpus``
+and ``rt_priority`` parameters, serve them on :class:`hopper_runtime.loop.HotLoop` until SIGINT
+or SIGTERM, and clean up. :func:`declare` declares a parameter with its descriptor, and the QoS
+helpers give the control chain's liveliness lease."""
+
+from __future__ import annotations
+
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.duration import Duration
+from rclpy.qos import LivelinessPolicy, QoSProfile, ReliabilityPolicy
+
+from hopper_runtime.sched import cpu_text, fifo_process, parse_cpus, pin_process
+
+LEASE = 5.0  # s, default DDS liveliness lease of the graph's nodes (parameter liveliness_lease)
+
+
+def declare_lease(node) -> float:
+    """The ``liveliness_lease`` every node of the control chain has (one value for all, in the
+    configuration's wildcard section: a reader asks for the lease its writers offer)."""
+    return declare(node, "liveliness_lease", LEASE, "DDS liveliness lease [s]: a node that "
+                   "asserts nothing for this long is taken for gone (a process stopped for "
+                   "more than about a third of it, e.g. in a debugger, may be)", 0.1, 3600.0)
+
+
+def live_qos_policies(lease: float) -> dict:
+    """The QoSProfile arguments of an AUTOMATIC liveliness with ``lease`` [s]."""
+    return {"liveliness": LivelinessPolicy.AUTOMATIC,
+            "liveliness_lease_duration": Duration(nanoseconds=int(lease * 1e9))}
+
+
+def stream_qos(lease: float = LEASE) -> QoSProfile:
+    """Publishers of the 1 kHz streams: a reliable writer keeps 1 s of samples for a reader that
+    falls behind (the recorder writing a chunk; with depth 10 it overwrote them before they were
+    acked), and offers liveliness with ``lease``: its process is alive while DDS asserts it."""
+    return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                      **live_qos_policies(lease))
+
+
+def watch_qos(lease: float = LEASE, depth: int = 10) -> QoSProfile:
+    """Reliable, with liveliness ``lease``: a subscription with it gets liveliness events (the
+    writer's process is taken for gone when DDS hears nothing of it for ``lease``), a publisher
+    with it offers that lease."""
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      **live_qos_policies(lease))
+
+
+STREAM_QOS = stream_qos()
+
+
+def declare(node, name: str, default, description: str, lo: float | None = None,
+            hi: float | None = None, read_only: bool = True):
+    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if lo is not None and hi is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    return node.declare_parameter(name, default, desc).value
+
+
+
+def apply_cpus(node, pin: bool = True) -> bool:
+    """The ``cpus`` parameter every hopper node has: pin the node's process to those CPUs
+    (with ``pin``; composed nodes share one process, pinned by the first that sets it).
+    Returns whether it pinned.
+
+    Lockstep is a chain of wake-ups (plant -> estimator -> controller -> plant), and on this
+    2-core machine a wake-up across cores costs far more than one on the same core: with the
+    three nodes on one CPU the lockstep graph ran 1.3-1.5x faster (bench/bench_graph.py).
+    ``./hopper run --cpus`` sets it for the graph (default: a lockstep simulation's chain on
+    one CPU when nothing records; see ``hopper_bringup.launcher.placement``)."""
+    try:
+        cpus = parse_cpus(declare(node, "cpus", "", "pin this node's process to these CPUs "
+                                  "('1', '0,2', '0-3'; '' = no pinning)"))
+    except ValueError as exc:
+        fail(node, exc)
+    if cpus is None or not pin:
+        return False
+    pin_process(cpus)
+    node.get_logger().info(f"pinned to CPU {cpu_text(cpus)}")
+    return True
+
+
+def apply_rt_priority(node, apply: bool = True) -> bool:
+    """The ``rt_priority`` parameter every hopper node has: with 1-99, every thread of the
+    process runs SCHED_FIFO at that priority (threads started later inherit it), so that a
+    1 kHz realtime loop is not put behind the machine's other work. Refused (no permission,
+    no real-time scheduling): said in the log, and the node runs on as it is."""
+    prio = declare(node, "rt_priority", 0, "SCHED_FIFO priority of this node's process "
+                   "(1-99; 0 = the normal scheduler)")
+    if not 0 <= prio <= 99:
+        fail(node, ValueError(f"rt_priority = {prio}: allowed range is [0, 99]"))
+    if prio == 0 or not apply:
+        return False
+    try:
+        fifo_process(prio)
+    except OSError as exc:
+        node.get_logger().warning(f"rt_priority = {prio}: SCHED_FIFO refused ({exc}); "
+                                  "running with the normal scheduler")
+        return False
+    node.get_logger().info(f"SCHED_FIFO priority {prio}")
+    return True
+
+
+def spin(factory, args: list[str] | None = None) -> None:
+    """Jazzy's node main for one node: :func:`spin_nodes` with ``[factory]``."""
+    spin_nodes([factory], args)
+
+
+def spin_nodes(factories: list, args: list[str] | None = None) -> None:
+    """Build the nodes (one process, one context) and serve them on one loop until SIGINT or
+    SIGTERM, which only set a flag: the callback that runs finishes (a plant step is never cut
+    in half, a KeyboardInterrupt never lands in compiled code), then the nodes are cleaned up
+    and the process exits 0.
+
+    Each ``factory()`` builds a node; the first ``cpus`` parameter that is set pins the process
+    (:func:`apply_cpus`). ``on_exit()``, if a node has it, runs before the nodes are destroyed,
+    in the order of ``factories`` (the recorder, last, finishes its bag there). Nodes that list
+    ``hot_subscriptions`` are served by :class:`hopper_runtime.loop.HotLoop`, which also
+    delivers the hot path's bytes between composed nodes in the process."""
+    import gc
+    import signal
+    import time
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from hopper_runtime.loop import HotLoop, check_rclpy
+
+    stop: list[int] = []
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(1))
+    nodes: list = []
+    try:
+        for factory in factories:
+            nodes.append(factory())
+        pinned = prioritised = False
+        for node in nodes:
+            pinned = apply_cpus(node, pin=not pinned) or pinned
+            prioritised = apply_rt_priority(node, apply=not prioritised) or prioritised
+        # what start-up built stays: the collector no longer walks it (a full collection of
+        # the interpreter's and rclpy's objects in the loop is a pause of milliseconds)
+        gc.collect()
+        gc.freeze()
+        check_rclpy(nodes[0].get_logger())
+        executor = SingleThreadedExecutor()
+        for node in nodes:
+            executor.add_node(node)
+        if any(getattr(node, "hot_subscriptions", None) for node in nodes):
+            HotLoop(nodes, executor).run(stop)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
+        pass
+    finally:
+        for node in nodes:
+            getattr(node, "on_exit", lambda: None)()
+        if nodes:
+            time.sleep(0.2)  # let the reliable writers deliver what they last sent
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def fail(node, exc: Exception) -> None:
+    node.get_logger().fatal(f"bad parameter: {exc}")
+    raise SystemExit(2) from exc
+

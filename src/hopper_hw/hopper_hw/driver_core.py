@@ -11,12 +11,16 @@ motor is only left alone when the driver itself stops)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 from hopper_hw import odrive_ascii as oa
 from hopper_hw.motor import LinkError, MotorController
 from hopper_hw.safety import TorqueGuard
 from hopper_sim.params import HopperParams
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -133,7 +137,7 @@ class LegDriver:
             return None
         c = self.config
         ok, r = self._exchange(self.device.read, now)
-        if not ok:
+        if not ok or r is None:
             if self.connected and self.armed:
                 # no reading, so no command can answer one: zero torque now, which also feeds
                 # the device's watchdog through a burst of lost replies (a dead driver still
@@ -164,7 +168,7 @@ class LegDriver:
             self.next_status = now + self.config.status_period
             self._check_device()
 
-    def _exchange(self, fn, now: float) -> tuple[bool, object]:
+    def _exchange(self, fn: Callable[[], T], now: float) -> tuple[bool, T | None]:
         """One exchange with the device: a protocol error is counted and skips this sample or
         command; a link error loses the link. (True, result) or (False, None)."""
         try:

@@ -10,6 +10,7 @@ import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
 from hopper_hw import odrive_ascii as oa
 
@@ -67,7 +68,7 @@ class SerialLink:
 
     def __init__(self, port: str, baudrate: int = 115200, timeout: float = 0.01) -> None:
         self.port, self.baudrate, self.timeout = port, baudrate, timeout
-        self.ser = None
+        self.ser: Any = None  # a serial.Serial once open
 
     def open(self) -> None:
         import serial

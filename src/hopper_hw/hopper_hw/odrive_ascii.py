@@ -136,7 +136,8 @@ def format_value(value: object) -> str:
         return "1" if value else "0"
     if isinstance(value, int):
         return str(value)
-    return f"{float(value):f}"
+    assert isinstance(value, float), value
+    return f"{value:f}"
 
 
 def describe_axis_error(code: int) -> str:

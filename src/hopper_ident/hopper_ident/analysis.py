@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -172,9 +173,9 @@ def analyse(bag: str | Path, out: str | Path) -> dict:
     if len(hops) < 2:
         raise AnalysisError(f"{bag}: fewer than two complete hops in the sensor stream")
     _write_csv(out / "hops.csv", hops)
-    result = {"hops": hops, "truth_hops": None, "comparison": _compare(hops, run.summaries),
-              "l0": run.params.l0, "gaps": [(float(run.t[k]), float(run.t[k + 1]))
-                                            for k in lost]}
+    result: dict[str, Any] = {
+        "hops": hops, "truth_hops": None, "comparison": _compare(hops, run.summaries),
+        "l0": run.params.l0, "gaps": [(float(run.t[k]), float(run.t[k + 1])) for k in lost]}
     if run.truth is not None:
         tr = run.truth
         # truth samples carry the same stamps as the sensors: power from the recorded torque

@@ -173,12 +173,13 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
 
     def fun(theta: np.ndarray) -> np.ndarray:
         calls[0] += 1
+        parts: list[np.ndarray]
         if pool is None:
             parts = [ev.segment_residuals(theta, j) for j in range(len(segs))]
         else:
             chunks = [list(range(len(segs)))[w::workers] for w in range(workers)]
             done = pool.map(_chunk, [(theta, ev.sigma, c) for c in chunks])
-            parts = [None] * len(segs)
+            parts = [np.empty(0)] * len(segs)
             for c, res in zip(chunks, done):
                 for j, r in zip(c, res):
                     parts[j] = r

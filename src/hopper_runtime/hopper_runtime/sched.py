@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 
 
 def parse_cpus(text: str, name: str = "cpus") -> set[int] | None:
@@ -26,9 +27,10 @@ def parse_cpus(text: str, name: str = "cpus") -> set[int] | None:
     return cpus
 
 
-def cpu_text(cpus) -> str:
+def cpu_text(cpus: Iterable[int]) -> str:
     """[0, 1, 2, 5] -> '0-2,5'."""
-    out, run = [], []
+    out: list[str] = []
+    run: list[int] = []
     for c in sorted(cpus):
         if run and c != run[-1] + 1:
             out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))

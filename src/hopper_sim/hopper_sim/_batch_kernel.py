@@ -293,10 +293,10 @@ def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,
         a = np.zeros(NY)
         Bj = np.zeros(NY)
         for q in range(NY):
-            acc = 0.0
+            aq = 0.0
             for i in range(NY):
-                acc += S[j * NY + i, q] * tau[i]
-            a[q] = acc
+                aq += S[j * NY + i, q] * tau[i]
+            a[q] = aq
         for l in range(order):
             c_ = cw[j + l]
             for q in range(NY):

@@ -103,7 +103,7 @@ def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
         hp = np.zeros(m, dtype=np.int64)
         kb.run_batch(prms[todo], law_arr[todo], y0[todo], phases[todo], float(duration),
                      HybridSimulator.max_step, ev, n_ev, status, y_end, ph_end, w, hp)
-        for j, i in enumerate(todo):
+        for j, i in enumerate(todo.tolist()):
             if status[j] not in (0, 4):
                 raise ModelError(f"set {i}: {kb.STATUS[status[j]]}")
             if status[j] == 0:

@@ -481,6 +481,7 @@ class HybridSimulator:
             P, GP, GAP, _GA, C = self._segment_table(mode)
             if mode.series is None:
                 self._prepare_series(mode)
+            assert mode.series is not None and mode.guard_series is not None
             event, t, y, work, damp, hits = advance_mode(
                 self.y, self.t, t_end, self.max_step, P, GP, GAP, C, mode.series,
                 mode.guard_series, mode.q_motor, mode.q_damp)

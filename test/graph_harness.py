@@ -53,6 +53,7 @@ class Proc:
     popen: subprocess.Popen
     log: Path
     returncode: int | None = None
+    expect: int | None = 0  # exit code :meth:`Graph.close` requires (None: any, e.g. killed)
 
     def stderr(self) -> str:
         return self.log.read_text(errors="replace")
@@ -76,7 +77,8 @@ class Graph:
         self.node = None
 
     # processes ---------------------------------------------------------------------------------
-    def start(self, pkg: str, exe: str, *ros_args: str, name: str | None = None) -> Proc:
+    def start(self, pkg: str, exe: str, *ros_args: str, name: str | None = None,
+              expect: int | None = 0) -> Proc:
         path = executable(pkg, exe)
         log = self.tmp / f"{name or exe}-{len(self.procs)}.log"
         cmd = [str(path)]
@@ -85,7 +87,7 @@ class Graph:
         fh = open(log, "wb")
         popen = subprocess.Popen(cmd, env=self.env, stdout=fh, stderr=subprocess.STDOUT,
                                  start_new_session=True)
-        proc = Proc(name or exe, popen, log)
+        proc = Proc(name or exe, popen, log, expect=expect)
         self.procs.append(proc)
         return proc
 
@@ -101,6 +103,8 @@ class Graph:
         return proc.returncode
 
     def kill(self, proc: Proc) -> None:
+        """SIGKILL: its exit code is the signal's, and close() does not check it."""
+        proc.expect = None
         proc.popen.kill()
         proc.popen.wait()
         proc.returncode = proc.popen.returncode
@@ -157,12 +161,20 @@ class Graph:
         return cond()
 
     def close(self) -> dict[str, int]:
+        """Stop every process (SIGINT), and check that each exited as expected (0 unless the
+        test said otherwise): a node that crashed on the way out fails the test. Not checked
+        while the test is already failing (its own error is the one to see)."""
         codes = {f"{p.name}#{i}": self.stop(p) for i, p in enumerate(self.procs)}
         if self.node is not None:
             self.node.destroy_node()
             self._context.try_shutdown()
             self.node = None
         Path(f"/tmp/hopper-domain-{self.domain}.lock").unlink(missing_ok=True)
+        bad = [p for p in self.procs if p.expect is not None and p.returncode != p.expect]
+        if bad and sys.exc_info()[0] is None:
+            raise AssertionError("; ".join(
+                f"{p.name} exited {p.returncode}, expected {p.expect}: ...{p.stderr()[-1500:]}"
+                for p in bad))
         return codes
 
 

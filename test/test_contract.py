@@ -23,10 +23,41 @@ def _same(a, b):
                                                             b.header.stamp.nanosec)
 
 
+def _typestore():
+    """rosbags' own CDR codec, built from the installed .msg files (no rclpy in it)."""
+    from ament_index_python.packages import get_package_share_directory
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    share = __import__("pathlib").Path(get_package_share_directory("hopper_msgs")) / "msg"
+    types = {}
+    for path in sorted(share.glob("*.msg")):
+        types.update(get_types_from_msg(path.read_text(), f"hopper_msgs/msg/{path.stem}"))
+    store.register(types)
+    return store
+
+
 @pytest.mark.parametrize("msg_type", list(SAMPLES), ids=lambda t: t.__name__)
-def test_cdr_round_trip(msg_type):
+def test_rclpy_bytes_are_the_wire_form_an_independent_codec_reads_and_writes(msg_type):
+    """What rclpy writes, rosbags (its own CDR implementation, from the .msg files) reads field
+    for field, and what rosbags writes from those values rclpy reads back the same: the
+    contract other tools (rosbag readers, Foxglove) see. (Not byte for byte: CDR leaves the
+    alignment padding undefined, and rclpy's writer leaves whatever was in its buffer.)"""
+    store = _typestore()
+    name = f"hopper_msgs/msg/{msg_type.__name__}"
     msg = build(msg_type)
-    _same(msg, deserialize_message(serialize_message(msg), msg_type))
+    data = serialize_message(msg)
+    other = store.deserialize_cdr(data, name)
+    for k, v in SAMPLES[msg_type].items():
+        got = getattr(other, k)
+        if isinstance(v, float) and math.isnan(v):
+            assert math.isnan(got), k
+        else:
+            assert (list(got) if isinstance(v, list) else got) == v, k
+    assert (other.header.stamp.sec, other.header.stamp.nanosec) == (12, 345_000_000)
+    back = bytes(store.serialize_cdr(other, name))
+    assert len(back) == len(data)
+    _same(msg, deserialize_message(back, msg_type))
 
 
 def test_constants_in_the_messages():
@@ -44,6 +75,7 @@ def test_every_type_crosses_two_processes(graph, tmp_path):
         import time, rclpy, sys
         sys.path.insert(0, {str(__import__("pathlib").Path(__file__).parent)!r})
         from contract_samples import SAMPLES, build
+        from rclpy.duration import Duration
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         rclpy.init()
         node = rclpy.create_node("contract_pub")
@@ -56,7 +88,8 @@ def test_every_type_crosses_two_processes(graph, tmp_path):
             time.sleep(0.05)
         for t, p in pubs.items():
             p.publish(build(t))
-        time.sleep(1.0)
+        for p in pubs.values():  # reliable: delivered before the process goes
+            assert p.wait_for_all_acked(Duration(seconds=20))
         node.destroy_node(); rclpy.shutdown()
     """))
     child = subprocess.Popen([sys.executable, str(script)], env=graph.env)

@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 from graph_harness import run_cli, unique_domain
@@ -25,7 +26,8 @@ def test_run_hops_through_the_graph_and_stops_cleanly(tmp_path):
     if out.returncode != 0 and KNOWN_RCLPY_FLAKE in out.stderr:
         # Known, not yet understood, intermittent rclpy take_message failure
         # (docs/limitations.md); retried once only for exactly that message, so no other
-        # failure is hidden.
+        # failure is hidden, and said in the run's summary
+        warnings.warn(f"demo run: {KNOWN_RCLPY_FLAKE!r}; retrying once", stacklevel=1)
         out = _run_graph(4)
     assert out.returncode == 0, out.stdout + out.stderr
     hops = [ln for ln in out.stdout.splitlines() if ln.startswith("hop ")]

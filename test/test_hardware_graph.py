@@ -118,6 +118,11 @@ def _stamp(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
+def _reports(diags: list) -> int:
+    """How many reports the driver has made (one a second, and one at each change of state)."""
+    return sum(1 for m in diags for st in m.status if st.name == "hopper/driver")
+
+
 def _states(diags: list) -> list[str]:
     out: list[str] = []
     for m in diags:
@@ -191,7 +196,9 @@ def test_unplug_mid_hop_goes_safe_and_reconnects_disarmed(tmp_path):
         n_before = len(sensors)
         assert g.spin_until(lambda: _states(diags)[-1] == "disarmed", timeout=30), \
             _states(diags)
-        g.spin_until(lambda: False, timeout=2.0)  # commands keep coming: still disarmed
+        # commands keep coming; two reports later it is still disarmed
+        n = _reports(diags)
+        assert g.spin_until(lambda: _reports(diags) >= n + 2, timeout=30)
         states = _states(diags)
         cut = states.index("disconnected")
         assert "armed" in states[:cut] and states[-1] == "disarmed", states
@@ -209,9 +216,10 @@ def test_unplug_mid_hop_goes_safe_and_reconnects_disarmed(tmp_path):
 def test_corrupted_and_lost_replies_are_resynced_and_counted(tmp_path):
     with _fault_graph(tmp_path, "--corrupt", "0.01", "--drop", "0.005") as (
             g, link, diags, sensors, procs):
-        g.spin_until(lambda: False, timeout=6.0)
+        assert g.spin_until(lambda: int(_diag(diags).get("bad_replies", 0)) > 0
+                            and int(_diag(diags).get("lost_replies", 0)) > 0
+                            and len(sensors) > 2000, timeout=60), _diag(diags)
         d = _diag(diags)
-        assert int(d["bad_replies"]) > 0 and int(d["lost_replies"]) > 0, d
         assert int(d["resyncs"]) == int(d["bad_replies"]) + int(d["lost_replies"])
         assert procs["driver"].popen.poll() is None and d["state"] == "armed", d
         # no corrupted or misattributed reading got through: z stays physical and never jumps
@@ -229,14 +237,16 @@ def test_controller_killed_zero_torque_then_driver_killed_device_watchdog(tmp_pa
     from hopper_hw.motor import ODriveAscii, SerialLink
 
     with _fault_graph(tmp_path) as (g, link, diags, sensors, procs):
-        g.spin_until(lambda: False, timeout=3.0)
+        assert g.spin_until(lambda: any(abs(s.motor_torque) > 0.1 for s in sensors[-500:]),
+                            timeout=30), "not hopping"
         # garbage on the command topic never reaches the motor (the device would disarm on NaN)
         pub = g.rcl().create_publisher(TorqueCommand, "/hopper/torque_command", 10)
         for v in (math.nan, math.inf, 1e9, -1e9):
             cmd = TorqueCommand(torque=v)
             cmd.header.stamp = sensors[-1].header.stamp
             pub.publish(cmd)
-        g.spin_until(lambda: False, timeout=1.2)
+        assert g.spin_until(lambda: int(_diag(diags).get("rejected_nonfinite", 0)) >= 2
+                            and int(_diag(diags).get("rejected_absurd", 0)) >= 2, timeout=10)
         d = _diag(diags)
         assert int(d["rejected_nonfinite"]) == 2 and int(d["rejected_absurd"]) == 2, d
         assert d["state"] == "armed" and d["device_errors"] == "none", d
@@ -251,18 +261,22 @@ def test_controller_killed_zero_torque_then_driver_killed_device_watchdog(tmp_pa
         # the timing is judged from the driver's stamps; this reader may receive the samples
         # later than the (reliable, low-rate) diagnostics, so wait until they are here
         assert g.spin_until(lambda: any(s.motor_torque == 0.0 for s in after()), timeout=5)
-        g.spin_until(lambda: False, timeout=0.3)
-        first_zero = next(s for s in after() if s.motor_torque == 0.0)
-        t_zero = _stamp(first_zero)
+        t_zero = _stamp(next(s for s in after() if s.motor_torque == 0.0))
+        assert g.spin_until(lambda: _stamp(sensors[-1]) > t_zero + 0.3, timeout=5)
         # host timeout (20 ms) plus the stalls of this shared machine (up to ~0.1 s seen)
         assert t_zero - t_kill < 0.15, t_zero - t_kill
         assert all(s.motor_torque == 0.0 for s in after() if _stamp(s) > t_zero)
         g.kill(procs["driver"])  # the driver dies too: nobody feeds the device's watchdog
-        time.sleep(WATCHDOG + 0.5)
+        t_dead = time.monotonic()
         dev = ODriveAscii(SerialLink(str(link), timeout=0.2))
         dev.open()
-        st = dev.status()
-        dev.close()
+        try:  # reads do not feed the watchdog: poll until the device says it expired
+            st = dev.status()
+            while st.armed and time.monotonic() - t_dead < WATCHDOG + 10.0:
+                time.sleep(0.05)
+                st = dev.status()
+        finally:
+            dev.close()
         assert not st.armed and st.errors.get("axis0.error") == 0x800, st
 
 

@@ -92,13 +92,13 @@ def test_garbage_commands_never_reach_the_integrator(tmp_path):
 def test_bad_parameter_names_itself_at_start_up(tmp_path):
     g = Graph(tmp_path)
     try:
-        p = g.start("hopper_sim", "plant", "-p", "drop_height:=0.3")
+        p = g.start("hopper_sim", "plant", "-p", "drop_height:=0.3", expect=2)
         p.popen.wait(timeout=30)
-        assert p.popen.returncode != 0
+        assert p.popen.returncode == 2
         assert "drop_height = 0.3: allowed range is [l0 = 0.595" in p.stderr()
-        p2 = g.start("hopper_sim", "plant", "-p", "m_b:=-1.0")
+        p2 = g.start("hopper_sim", "plant", "-p", "m_b:=-1.0", expect=2)
         p2.popen.wait(timeout=30)
-        assert p2.popen.returncode != 0 and "m_b = -1.0: allowed range is (0, inf)" in p2.stderr()
+        assert p2.popen.returncode == 2 and "m_b = -1.0: allowed range is (0, inf)" in p2.stderr()
     finally:
         g.close()
 

@@ -219,19 +219,24 @@ def test_a_stalled_recorder_holds_the_lockstep_plant_and_loses_nothing(tmp_path)
                         if kv.key == "recorder_holds"] or [0])
 
         # frozen until the plant says it holds (its 1 Hz report), however slow the machine
+        def reports() -> int:
+            return sum(1 for d in diags for s in d.status if s.name == "hopper/plant")
+
         assert g.spin_until(lambda: holds() >= 1, timeout=60), "the plant never held"
-        g.spin_until(lambda: False, timeout=1.0)  # held: sample time stands still
+        n = reports()  # held: sample time stands still until the next report and after
+        assert g.spin_until(lambda: reports() > n, timeout=30)
         t_thawed = sim_t()
         os.killpg(rec.popen.pid, signal.SIGCONT)
         assert t_thawed - t_frozen < 0.25 + 0.15, (t_frozen, t_thawed)
         assert g.spin_until(lambda: sim_t() >= t_thawed + 1.0, timeout=60)
+        n = reports()
         for p in procs:
             g.stop(p)
         rec.popen.send_signal(signal.SIGTERM)
         rec.popen.wait(timeout=20)
         assert rec.popen.returncode == 0
         # the plant's last word: it reports its counters once more as it stops
-        g.spin_until(lambda: False, timeout=0.5)
+        assert g.spin_until(lambda: reports() > n, timeout=10)
     finally:
         g.close()
     plant = [{kv.key: kv.value for kv in s.values} for d in diags for s in d.status

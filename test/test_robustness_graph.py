@@ -45,8 +45,9 @@ def _apexes(truth, t0, t1):
     return out
 
 
-def _pause(g, on: bool) -> None:
-    """The plant's ~/pause service (std_srvs/SetBool), called from the test's node."""
+def _pause(g, on: bool) -> float:
+    """The plant's ~/pause service (std_srvs/SetBool), called from the test's node; returns the
+    sample time it paused (or ran on) at."""
     from std_srvs.srv import SetBool
 
     if not hasattr(g, "pause_client"):
@@ -54,6 +55,7 @@ def _pause(g, on: bool) -> None:
     assert g.pause_client.wait_for_service(timeout_sec=10)
     done = g.pause_client.call_async(SetBool.Request(data=on))
     assert g.spin_until(done.done, timeout=10) and done.result().success
+    return float(done.result().message.split("t = ")[1].split()[0])
 
 
 def _assert_resumed(apexes):
@@ -81,8 +83,9 @@ def test_controller_killed_mid_stance_then_restarted(tmp_path):
                                 and _t(truth[-1]) - _t(truth[0]) > 1.2  # a hop of history
                                 and truth[-1].phase == HopperState.STANCE
                                 and truth[-1].body_velocity < 0, timeout=120)
-            _pause(g, True)
-            g.spin_until(lambda: False, timeout=0.3)  # the streams catch up with the plant
+            t_paused = _pause(g, True)
+            # the streams catch up with the plant: its last sample is the one it paused at
+            assert g.spin_until(lambda t=t_paused: _t(truth[-1]) >= t - 1e-6, timeout=30)
             if truth[-1].phase == HopperState.STANCE and truth[-1].body_velocity < 0:
                 break
             _pause(g, False)

@@ -135,7 +135,9 @@ def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_p
     # `ros2 topic hz` sees the sensor stream (it runs until stopped, as Ctrl-C stops it; the
     # rate it prints is the wall-clock rate at which it kept up, so only its presence is checked)
     hz_proc = tools.start("topic", "hz", "/hopper/sensors", "--window", "1000")
-    time.sleep(5)
+    end = time.monotonic() + 60
+    while "average rate:" not in tools.log(hz_proc) and time.monotonic() < end:
+        time.sleep(0.1)
     tools.stop(hz_proc)
     rates = [float(r) for r in re.findall(r"average rate: ([0-9.]+)", tools.log(hz_proc))]
     assert rates and rates[-1] > 50, tools.log(hz_proc)
@@ -143,7 +145,7 @@ def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_p
     # latched history first, oldest first: docs/limitations.md)
     hops = graph.collect(HopSummary, "/hopper/hop_summary", LATCHED)
     assert _hops(graph, hops, 3, 30), "no hopping"
-    graph.spin_until(lambda: False, 0.5)
+    assert _hops(graph, hops, len(hops) + 1, 30)  # the history is in: this one is live
     newest = hops[-1].hop
     echoed = yaml.safe_load(tools("topic", "echo", "/hopper/hop_summary", "--once",
                                   "--qos-durability", "volatile", "--qos-reliability",
@@ -154,9 +156,9 @@ def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_p
     before = sum(h.apex_height for h in hops[-2:]) / 2
     assert "Set parameter successful" in tools("param", "set", "/controller", "taubar",
                                                "1.6").stdout
-    graph.spin_until(lambda: False, 0.5)  # the hops that ended while the CLI ran
-    n = len(hops)
-    assert _hops(graph, hops, n + 5, 30)
+    # five hops after the CLI returned, and one more for a hop that ended while it ran but
+    # reached this process after it returned
+    assert _hops(graph, hops, len(hops) + 6, 60)
     after = sum(h.apex_height for h in hops[-2:]) / 2
     assert after > before + 0.02, (before, after)
     # a value out of its range is refused by name, and changes nothing
@@ -166,13 +168,20 @@ def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_p
     assert float(tools.param("/controller", "taubar")) == pytest.approx(1.6)
     # pause: the sample time stands still; unpause: it runs on; reset: it starts again
     sensors = graph.collect(LegSensors, "/hopper/sensors")
-    assert "success=True" in tools("service", "call", "/plant/pause", "std_srvs/srv/SetBool",
-                                   "{data: true}").stdout
-    graph.spin_until(lambda: False, 1.0)
-    stamp = sensors[-1].header.stamp.sec + sensors[-1].header.stamp.nanosec * 1e-9
-    count = len(sensors)
-    graph.spin_until(lambda: False, 1.0)
-    assert len(sensors) == count, "a paused plant kept publishing"
+    diags = graph.collect(DiagnosticArray, "/diagnostics")
+    out = tools("service", "call", "/plant/pause", "std_srvs/srv/SetBool", "{data: true}").stdout
+    assert "success=True" in out, out
+    paused_at = float(re.search(r"paused at t = ([0-9.]+) s", out).group(1))
+
+    def stamp_of(m) -> float:
+        return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+
+    assert graph.spin_until(lambda: sensors and stamp_of(sensors[-1]) >= paused_at - 1e-6, 20)
+    stamp, count = stamp_of(sensors[-1]), len(sensors)
+    reports = len(diags)  # the plant's next report (1 Hz) and the samples until then
+    assert graph.spin_until(lambda: len(diags) >= reports + 2, 20)
+    assert len(sensors) == count and stamp == pytest.approx(paused_at, abs=1e-6), \
+        "a paused plant kept publishing"
     tools("service", "call", "/plant/pause", "std_srvs/srv/SetBool", "{data: false}")
     assert graph.spin_until(lambda: len(sensors) > count + 200, 20)
     assert "success=True" in tools("service", "call", "/plant/reset",

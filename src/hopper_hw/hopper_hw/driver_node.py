@@ -1,7 +1,6 @@
 """``ros2 run hopper_hw driver --ros-args -p port:=/dev/ttyACM0``: the real leg on the
-simulator's contract (/hopper/sensors, /joint_states, /hopper/plant_info = hardware,
-/diagnostics; subscribes /hopper/torque_command). Services ~/arm, ~/disarm, ~/estop
-(std_srvs/Trigger). The logic and its safety rules are in :mod:`hopper_hw.driver_core`."""
+simulator's contract, with services ~/arm, ~/disarm, ~/estop (std_srvs/Trigger). The logic
+and its safety rules are in :mod:`hopper_hw.driver_core`."""
 
 from __future__ import annotations
 
@@ -18,16 +17,15 @@ from std_srvs.srv import Trigger
 
 from hopper_hw import odrive_ascii as oa
 from hopper_hw.driver_core import DriverConfig, LegDriver
-from hopper_hw.motor import LinkError, ODriveAscii, SerialLink
+from hopper_hw.motor import LinkError, open_controller
 from hopper_msgs.msg import LegSensors, PlantInfo, TorqueCommand
 from hopper_runtime import codecs as rc
-from hopper_runtime.node import STREAM_QOS, declare, fail, spin
+from hopper_runtime.node import STREAM_QOS, declare, fail, log_at, spin
 from hopper_sim.command_gate import CommandGate
 from hopper_sim.node_params import declare_model
 from hopper_sim.params import ParameterError
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-CONTROLLERS = ("odrive",)
 
 
 class Driver(Node):
@@ -42,18 +40,12 @@ class Driver(Node):
             d = DriverConfig(torque_limit=self.params.tau_hat)
             values = {f.name: declare(self, f.name, getattr(d, f.name), f"driver: {f.name}")
                       for f in fields(DriverConfig)}
-            if kind not in CONTROLLERS:
-                raise ParameterError(f"motor_controller = {kind!r}: allowed: "
-                                     f"{', '.join(CONTROLLERS)}")
-            if not 0.0005 <= reply_timeout <= 1.0:
-                raise ParameterError(f"reply_timeout = {reply_timeout}: allowed range is "
-                                     "[0.0005, 1.0] s")
-            device = ODriveAscii(SerialLink(self.port, baud, reply_timeout))
+            device = open_controller(kind, self.port, baud, reply_timeout)
             self.core = LegDriver(device, self.params, DriverConfig(**values))
         except (ParameterError, ValueError) as exc:
             fail(self, exc)
         self.gate = CommandGate(self.params.tau_hat, 1.0 / self.core.config.control_rate)
-        self.tick_times: list[float] = []
+        self.tick_times: list[float] = []  # monotonic times of the last second's samples
         self.pub_sensors = self.create_publisher(LegSensors, "/hopper/sensors", STREAM_QOS)
         self.pub_joints = self.create_publisher(JointState, "/joint_states", STREAM_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -61,9 +53,8 @@ class Driver(Node):
         self.pub_info = self.create_publisher(PlantInfo, "/hopper/plant_info", latched)
         self.hot_subscriptions = [self.create_subscription(
             TorqueCommand, "/hopper/torque_command", self.on_command, QOS)]
-        for name, cb in (("~/arm", self.on_arm), ("~/disarm", self.on_disarm),
-                         ("~/estop", self.on_estop)):
-            self.create_service(Trigger, name, cb)
+        for name in ("arm", "disarm", "estop"):
+            self.create_service(Trigger, f"~/{name}", getattr(self, f"on_{name}"))
         self.create_timer(1.0 / self.core.config.control_rate, self.tick)
         self.create_timer(1.0, self.publish_diagnostics)
         self.publish_info()
@@ -97,14 +88,8 @@ class Driver(Node):
         self.flush_notices(was)
 
     def flush_notices(self, state_before: str) -> None:
-        log = self.get_logger()
-        for level, text in self.core.notices:  # one call site per severity (rclpy needs it)
-            if level == "info":
-                log.info(text)
-            elif level == "warning":
-                log.warning(text)
-            else:
-                log.error(text)
+        for level, text in self.core.notices:
+            log_at(self.get_logger(), level, text)
         self.core.notices.clear()
         if self.core.state_name() != state_before:
             self.publish_diagnostics()  # state changes are reported at once
@@ -130,7 +115,7 @@ class Driver(Node):
         return res
 
     def on_exit(self) -> None:
-        self.core.disarm()
+        self.core.disarm()  # the motor without torque before the process goes
         self.core.device.close()
 
     def publish_info(self) -> None:

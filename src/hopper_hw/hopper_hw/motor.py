@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from hopper_hw import odrive_ascii as oa
+from hopper_sim.params import ParameterError
 
 
 class LinkError(Exception):
@@ -231,3 +232,18 @@ class ODriveAscii(MotorController):
         errors = {n: code for n, code in zip(self.ERROR_FIELDS, map(oa.parse_int, replies[1:]))
                   if code}
         return DeviceStatus(state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL, errors)
+
+
+CONTROLLERS = ("odrive",)
+
+
+def open_controller(kind: str, port: str, baudrate: int, reply_timeout: float
+                    ) -> MotorController:
+    """The motor controller of ``kind`` on the serial ``port`` (not connected yet); a bad
+    choice raises ParameterError naming it and what is allowed."""
+    if kind not in CONTROLLERS:
+        raise ParameterError(f"motor_controller = {kind!r}: allowed: {', '.join(CONTROLLERS)}")
+    if not 0.0005 <= reply_timeout <= 1.0:
+        raise ParameterError(f"reply_timeout = {reply_timeout}: allowed range is "
+                             "[0.0005, 1.0] s")
+    return ODriveAscii(SerialLink(port, baudrate, reply_timeout))

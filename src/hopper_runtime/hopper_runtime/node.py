@@ -49,6 +49,34 @@ def watch_qos(lease: float = LEASE, depth: int = 10) -> QoSProfile:
 STREAM_QOS = stream_qos()
 
 
+def log_at(logger, level: str, text: str) -> None:
+    """Log ``text`` at ``level`` (info, warning, error), each severity from a call site of its
+    own: an rclpy logger refuses a call site whose severity changes."""
+    if level == "info":
+        logger.info(text)
+    elif level == "warning":
+        logger.warning(text)
+    else:
+        logger.error(text)
+
+
+def liveliness_events(on_alive_count):
+    """Subscription event callbacks that pass a liveliness change's ``alive_count`` on."""
+    from rclpy.event_handler import SubscriptionEventCallbacks
+
+    return SubscriptionEventCallbacks(liveliness=lambda info: on_alive_count(info.alive_count))
+
+
+def take_one(sub):
+    """A function that takes the next message of ``sub`` outside the executor (None: none
+    waiting); for a node's ``on_exit``, when the loop no longer runs."""
+    def take():
+        with sub.handle:
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        return None if taken is None else taken[0]
+    return take
+
+
 def declare(node, name: str, default, description: str, lo: float | None = None,
             hi: float | None = None, read_only: bool = True):
     desc = ParameterDescriptor(description=description, read_only=read_only)

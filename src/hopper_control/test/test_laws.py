@@ -103,14 +103,9 @@ def test_height_law_follows_target_changes_while_running():
 
 @pytest.mark.parametrize("factor", [0.8, 1.2])
 def test_height_law_recovers_after_the_body_mass_changes(factor):
-    from hopper_sim.model import friction_magnitudes
-
     def on_hop(n, ctrl, sim):
         if n == 8:  # the plant changes; the controller's model does not
-            sim.params = sim.params.replace(m_b=PRM.m_b * factor)
-            sim._modes.clear()
-            sim._piece_mats.clear()
-            sim._friction = {ph: friction_magnitudes(ph, sim.params) for ph in Phase}
+            sim.set_params(sim.params.replace(m_b=PRM.m_b * factor))
 
     log, _, sim = run_closed_loop(PRM, LawConfig(law="height", target_apex=0.10), 12.0,
                                   on_hop=on_hop)

@@ -24,10 +24,10 @@ from hopper_sim.hybrid import HybridSimulator
 from hopper_sim.model import ModelError, Phase, State
 from hopper_sim.params import HopperParams
 
-# The exact integrator caches its transition matrices per step length, so a replay steps on a grid:
-# the simulator's own period, and 100 us for a driver's jittering samples (each period a sum of
-# power-of-two multiples of it). The measured positions are carried to the grid times with their
-# estimated velocities (at 1 m/s, 50 us is 50 um; the correction leaves about 1 um).
+# A replay steps on a grid: the simulator's own period, and 100 us for a driver's jittering
+# samples (each period a sum of power-of-two multiples of it). The measured positions are carried
+# to the grid times with their estimated velocities (at 1 m/s, 50 us is 50 um; the correction
+# leaves about 1 um).
 HW_GRID = 1e-4  # s
 FIT_WINDOW = 8    # samples each side for the local fit of position and velocity
 

@@ -77,7 +77,8 @@ class HotPublisher:
 
 
 class HotLoop:
-    """Serve ``nodes`` (built, in one context) until ``stop`` is non-empty or rclpy shuts down."""
+    """Serve ``nodes`` (built, in one context) until ``stop`` is non-empty or their context
+    shuts down."""
 
     def __init__(self, nodes: list, executor) -> None:
         self.nodes = nodes
@@ -135,7 +136,6 @@ class HotLoop:
             sub.callback(taken[0])
 
     def run(self, stop: list) -> None:
-        import rclpy
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
         hot_ptr = {}
@@ -151,7 +151,7 @@ class HotLoop:
             ws = _rclpy.WaitSet(len(self.subs), 0, len(self.timers), len(self.clients),
                                 len(self.services), 0, ctx.handle)
             last_service = time.monotonic()
-            while not stop and rclpy.ok():
+            while not stop and ctx.ok():  # the nodes' context, not the default one
                 for _ in range(LOCAL_BATCH):
                     if not queue:
                         break

@@ -1,10 +1,9 @@
 """Batch simulation: many parameter sets (and laws, and initial states) at once, exactly.
 
 :func:`simulate_batch` runs what ``HybridSimulator(params, law).reset(x0); advance(duration)``
-runs, for every set, in one compiled kernel (:mod:`hopper_sim._batch_kernel`) spread over the
-machine's cores. The events and the final states agree with the single-run simulator to
-rounding (tested to 1e-9 on random parameter sets); only the energy ledger is reduced to the
-motor work done in stance.
+runs, for every set, on the same compiled engine (:mod:`hopper_sim._engine`), one set per
+thread over the machine's cores. Only the energy ledger is reduced to the motor work done in
+stance (the damping integral is left out).
 
 Example
 -------
@@ -24,25 +23,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hopper_sim import _batch_kernel as kb
-from hopper_sim.hybrid import HybridSimulator, TorqueLaw, initial_phase
+from hopper_sim import _engine as kb
+from hopper_sim.hybrid import HybridSimulator, TorqueLaw, initial_phase, law_array, param_vector
 from hopper_sim.model import ModelError, State
 from hopper_sim.params import HopperParams
 
 EVENT_NAMES = kb.EVENT_NAMES
 
 
-def param_vector(p: HopperParams) -> np.ndarray:
-    """The kernel's parameter vector (:data:`hopper_sim._batch_kernel.PARAM_NAMES`)."""
-    return np.array([p.k, p.c, p.g, p.s0, p.l0, p.m_bn, p.m_bnt, p.m_n, p.alpha, p.eta, p.r,
-                     p.tau_hat, p.omega_hat, p.F_p + p.F_z, p.F_z, p.F_a, p.p_min])
-
-
 @dataclass(frozen=True)
 class BatchResult:
     """Per set i: ``events[i]`` rows ``t, kind, z, zdot, p, pdot, stance_motor_work`` (the state
-    after each event; kind indexes :data:`EVENT_NAMES`), the final state and phase, the motor
-    work done in stance [J] and the touchdowns counted."""
+    after each event; kind indexes :data:`EVENT_NAMES`), then the state before it; the final
+    state and phase, the motor work done in stance [J] and the touchdowns counted."""
 
     events: list[np.ndarray]
     final: np.ndarray          # (n, 4) z, zdot, p, pdot at the end
@@ -75,7 +68,7 @@ def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
     if not (duration >= 0.0 and np.isfinite(duration)):
         raise ModelError(f"cannot advance by {duration} s")
     prms = np.array([param_vector(p) for p in params]).reshape(n, len(kb.PARAM_NAMES))
-    law_arr = np.array([[law.flight, law.stance] for law in laws], dtype=float).reshape(n, 2, 6)
+    law_arr = np.array([law_array(law) for law in laws]).reshape(n, 2, 6)
     y0 = np.zeros((n, 6))
     phases = np.zeros(n, dtype=np.int64)
     for i, (p, x) in enumerate(zip(params, x0)):
@@ -87,14 +80,14 @@ def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
         y0[i, 4] = 1.0
     cap = int(events_per_second * duration) + 64
     todo = np.arange(n)
-    events: list[np.ndarray] = [np.empty((0, 7))] * n
+    events: list[np.ndarray] = [np.empty((0, kb.EV_COLS))] * n
     final = np.zeros((n, 4))
     final_phase = np.zeros(n, dtype=np.int64)
     work = np.zeros(n)
     hops = np.zeros(n, dtype=np.int64)
     while len(todo):
         m = len(todo)
-        ev = np.zeros((m, cap, 7))
+        ev = np.zeros((m, cap, kb.EV_COLS))
         n_ev = np.zeros(m, dtype=np.int64)
         status = np.zeros(m, dtype=np.int64)
         y_end = np.zeros((m, 6))

@@ -1,4 +1,5 @@
-"""The batch simulator against the single-run simulator, on random parameter sets."""
+"""The batch simulator against single runs advanced in uneven pieces (the engine restarted at
+every call: its grid, mode selection and ledger carried over), on random parameter sets."""
 
 import numpy as np
 import pytest
@@ -29,20 +30,23 @@ def _random_sets(n: int, seed: int):
     return sets, laws, x0
 
 
-def _single(p, law, x, duration):
+def _single(p, law, x, duration, rng):
+    """One run advanced in pieces of 0.1 ms to 0.7 s, as the plant node and the replay do."""
     sim = HybridSimulator(p, law)
     sim.reset(x)
-    sim.advance(duration)
+    while sim.t < duration - 1e-12:
+        sim.advance(min(float(rng.choice([1e-4, 1e-3, 7e-3, 0.05, 0.7])), duration - sim.t))
     return sim
 
 
-def test_batch_matches_the_single_run_simulator_to_1e_9():
+def test_batch_matches_single_runs_advanced_in_pieces_to_1e_9():
     sets, laws, x0 = _random_sets(15, seed=7)
     duration = 6.0
     res = simulate_batch(sets, laws, x0, duration)
     kinds_seen = set()
+    rng = np.random.default_rng(11)
     for i, (p, law, x) in enumerate(zip(sets, laws, x0)):
-        sim = _single(p, law, x, duration)
+        sim = _single(p, law, x, duration, rng)
         assert len(res.events[i]) == len(sim.events), i
         kinds_seen |= {e.kind for e in sim.events}
         ref = [(e.t, e.kind, e.after) for e in sim.events if e.kind in MAIN]

@@ -233,3 +233,32 @@ def test_per_hop_peak_torque_includes_the_touchdown_instant():
     for r, ref in zip(rows[1:], peaks[1:]):  # hop 1 starts from rest: its peak is taubar
         assert r.peak_torque == pytest.approx(ref, abs=2e-3)
         assert r.peak_torque > g.taubar + 0.05
+
+
+@pytest.mark.parametrize("phase", [Phase.FLIGHT, Phase.STANCE])
+def test_inside_one_mode_the_engine_is_the_matrix_exponential_of_the_model(phase):
+    """Oracle: the affine closed loop built from model.derivative alone (no engine code), its
+    exact solution expm(A t) y0 by scipy, against the engine over one mode's run (no
+    friction, no stop, the law inside the eq. 3 envelope: no guard is crossed)."""
+    from scipy.linalg import expm
+
+    prm = TABLE1.replace(F_p=0.0, F_z=0.0, F_a=0.0)
+    kp, kd, p_ref = 40.0, 2.0, 0.012
+    law = TorqueLaw.paper(prm, 0.5, kp, kd, p_ref=p_ref)
+    x0 = State(0.90, -0.5, 0.010, 0.02) if phase == Phase.FLIGHT else State(0.55, 0.3, 0.01, 0.0)
+
+    def f(y):  # ydot of the augmented state [z, zdot, p, pdot, 1] from the model
+        x = State(*y[:4])
+        tau = float(law.vector(phase)[:5] @ y)
+        return np.array([*model.derivative(x, tau, phase, prm), 0.0])
+
+    y0 = np.array([*x0, 1.0])
+    # affine: f(y) = B y + c, c the model's constant forces; A = B with c added to the column
+    # of the 1, so A e_j = f(e_j) - f(0) for the state and f(e_4) for the 1
+    f0 = f(np.zeros(5))
+    A = np.column_stack([f(np.eye(5)[j]) - (f0 if j < 4 else 0.0) for j in range(5)])
+    sim = HybridSimulator(prm, law)
+    sim.reset(x0, phase)
+    t = 0.15 if phase == Phase.FLIGHT else 0.02
+    assert sim.advance(t) == [] and sim.mode_key[3] == "law"
+    assert_allclose(np.array(sim.state), (expm(A * t) @ y0)[:4], rtol=0, atol=1e-12)

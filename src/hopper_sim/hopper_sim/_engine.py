@@ -1,20 +1,24 @@
-"""Compiled batch simulator (numba): the whole of :class:`hopper_sim.hybrid.HybridSimulator`'s
-``advance`` for many parameter sets at once, one set per thread.
+"""The simulation engine (numba): exact event-driven integration of the hopper's
+piecewise-affine hybrid dynamics, for one run (:class:`hopper_sim.hybrid.HybridSimulator`) and
+for many at once (:func:`hopper_sim.batch.simulate_batch`, one run per thread).
 
-It is the same algorithm, step for step, so that its results agree with the single-run
-simulator to rounding: the same modes (phase, friction direction or sticking, nut on its stop,
-active piece of the eq. 3 limit) built lazily from the same formulas, the same per-mode tables
-(the step's transition matrix on the 0.01 s grid and its powers, the guards on the grid, the
-exponential's Taylor series), the same inner loop as :func:`hopper_sim._kernel.advance_mode`
-(grid jumps, brackets, grazing checks), the same mode selection with its tie rules, and the same
-reset maps. What differs is arithmetic only: the transition matrix and the motor-work form come
-from the Taylor series (the single run uses ``expm`` and Van Loan's block exponential), events
-are located by Newton's method inside the bracket instead of bisection (both to 1e-15 s), small
-products are loops, and only the motor work is integrated (no damping ledger). Nothing here is
-called per event from Python: that is where the single-run simulator spends its time.
+Inside a *mode* (contact phase, the direction or sticking of each dry friction, the nut on its
+end stop or not, the active piece of the eq. 3 torque limit) the augmented state
+``y = [z, zdot, p, pdot, 1, u]`` obeys ``ydot = A y``. A mode is built on first use: A, its
+guards (affine functions of y whose zero crossings end it), the transition matrix of the 0.01 s
+grid step and its powers, the guards on the grid, the energy forms, and the exponential's
+Taylor series ``A^k / k!`` to the order where it is exact to rounding on the grid step. The
+inner loop jumps over runs of grid steps in which no guard comes near zero, then locates the
+first crossing on the series (Newton's method kept inside its bracket, to 1e-15 s); a guard
+that turns back towards zero inside a step is checked at its extremum (grazing). At an event
+the reset maps of :mod:`hopper_sim.model` are applied and the next mode is selected (ties
+resolved by looking ahead). The energy ledger integrates motor work and damping exactly over
+each piece and books the losses of every impact.
 
-Parameter vector layout: see :data:`PARAM_NAMES`. Event rows: ``t, kind, z, zdot, p, pdot,
-stance_motor_work`` (the state after the event). Status codes: :data:`STATUS`.
+Parameter vector layout: :data:`PARAM_NAMES`. Event rows (:data:`EV_COLS` columns): ``t, kind,
+z, zdot, p, pdot`` (the state after the event), ``stance_motor_work``, then the state before
+the event's reset maps. Ledger entries: :data:`LEDGER_NAMES`. Status codes: :data:`STATUS`.
+Nothing here is called per event from Python.
 """
 
 from __future__ import annotations
@@ -22,13 +26,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from hopper_sim._kernel import _dhorner, _horner, _start_sign
-
 PARAM_NAMES = ("k", "c", "g", "s0", "l0", "m_bn", "m_bnt", "m_n", "alpha", "eta", "r",
                "tau_hat", "omega_hat", "F_z_stance", "F_z_flight", "F_a", "p_min")
 (K, CC, GG, S0, L0, MBN, MBNT, MN, ALPHA, ETA, R, TH, WH, FZS, FZF, FA, PMIN) = range(17)
 
-# event kinds (rows of the output); names as in hopper_sim.hybrid.Event.kind
+# event kinds (rows of the output; hopper_sim.hybrid.Event.kind)
 EVENT_NAMES = ("touchdown", "liftoff", "apex", "bottom", "stop", "lock", "pdot_zero", "torque",
                "slip_z", "slip_p", "release", "unlock")
 EV_TD, EV_LO, EV_APEX, EV_BOTTOM, EV_STOP, EV_LOCK, EV_PDZ = range(7)
@@ -38,6 +40,12 @@ _GUARD_EVENT = np.array([-1, 11, -1, 8, -1, -1, 9, 10, 7])
 
 STATUS = ("ok", "event storm (Zeno)", "mode too stiff for the grid step", "too many modes",
           "event buffer full")
+EV_COLS = 11
+LEDGER_NAMES = ("motor_work", "screw_loss", "damping_loss", "friction_loss", "touchdown_loss",
+                "liftoff_loss", "stop_loss", "lock_loss")
+(L_MOTOR, L_SCREW, L_DAMP, L_FRICTION, L_TD, L_LO, L_STOP, L_LOCK) = range(8)
+NEAR_ZERO = 1e-12  # guard units: below this a guard is at its zero
+NEAR_T = 1e-10     # s: a guard this close in time to its zero is at its zero
 
 NY = 6
 Z, ZD, P, PD, ONE, U = range(6)
@@ -47,10 +55,34 @@ FAST = {"contract", "reassoc", "nsz", "arcp"}
 STUCK, STOP, LOCK = 0, 2, 3
 V_LOCK = 0.01
 ZENO_LIMIT = 200
-N_STEPS = 48          # grid steps per segment table (hybrid.HybridSimulator.SEGMENT_STEPS)
+N_STEPS = 48          # grid steps per segment table
 MAX_G = 12            # guards per mode
 MAX_ORDER = 120       # Taylor terms
-MAX_MODES = 40        # distinct modes one run may use (there are 160)
+MAX_MODES = 48        # distinct modes one run may use (there are 160)
+
+
+@njit(cache=True)
+def _horner(c: np.ndarray, t: float) -> float:
+    acc = 0.0
+    for k in range(c.shape[0] - 1, -1, -1):
+        acc = acc * t + c[k]
+    return acc
+
+
+@njit(cache=True)
+def _dhorner(c: np.ndarray, t: float) -> float:
+    acc = 0.0
+    for k in range(c.shape[0] - 1, 0, -1):
+        acc = acc * t + k * c[k]
+    return acc
+
+
+@njit(cache=True)
+def _start_sign(g0: float, d0: float, c2: float) -> float:
+    """The side a guard starts on: its sign, or near zero that of its rate (or curvature)."""
+    if abs(g0) <= NEAR_ZERO + NEAR_T * abs(d0):
+        return np.sign(d0) if abs(d0) > 1e-12 else np.sign(c2)
+    return np.sign(g0)
 
 
 @njit(cache=True, fastmath=FAST)
@@ -133,20 +165,24 @@ def _mode_key(phase: int, cz: int, cp: int, piece: int) -> int:
 
 
 @njit(cache=True)
-def _new_store():
+def new_store(damping: bool):
     """The modes one run has built, by index: slot[mode key] -> index (-1: not built); A,
     guards, their number and kinds, applied torque row, holding-force rows and whether they
-    apply, grid powers P and cumulative motor-work forms C, the series order,
-    the key (phase, cz, cp, piece), the count; then lists (exact shapes, contiguous) of the
-    guards on the grid GP, their rates GAP, the series S and the guards' series GS."""
+    apply, grid powers P and cumulative motor-work forms, the series order, the key (phase,
+    cz, cp, piece), the count; the guards on the grid, their rates, the series and the guards'
+    series (rows beyond a mode's own are unused); the cumulative damping forms (built only
+    ``damping``: the batch does without), the damping rate row, the friction coefficients the
+    ledger books per metre, and the options ([damping])."""
     m = MAX_MODES
-    one = np.empty((1, NY))
     return (np.full(160, -1, np.int64), np.zeros((m, NY, NY)), np.zeros((m, MAX_G, NY)),
             np.zeros(m, np.int64), np.zeros((m, MAX_G), np.int64), np.zeros((m, NY)),
             np.zeros((m, NY)), np.zeros((m, NY)), np.zeros((m, 2), np.bool_),
             np.empty((m, N_STEPS, NY, NY)), np.empty((m, N_STEPS, NY, NY)), np.zeros(m, np.int64),
             np.zeros((m, 4), np.int64), np.zeros(1, np.int64),
-            [one], [one], [one], [one])
+            np.empty((m, N_STEPS * MAX_G, NY)), np.empty((m, N_STEPS * MAX_G, NY)),
+            np.empty((m, MAX_ORDER * NY, NY)), np.empty((m, MAX_ORDER * MAX_G, NY)),
+            np.empty((m, N_STEPS, NY, NY)), np.zeros((m, NY)), np.zeros((m, 2)),
+            np.array([1 if damping else 0], np.int64))
 
 
 @njit(cache=True)
@@ -165,10 +201,10 @@ def _slip_guards(G: np.ndarray, kinds: np.ndarray, n: int, hold: np.ndarray, mag
 @njit(cache=True)
 def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,
           piece: int, h: float) -> int:
-    """Index of the mode (built on first use, as hybrid.HybridSimulator._build_mode); -1 if the
-    store is full, -2 if its series does not converge on the grid step."""
-    (slot, A_, G_, NG, KIND, TAU, HZ, HP, HAS, PP, CC_, ORD, KEY, COUNT, GPl, GAPl, SSl,
-     GSl) = st
+    """Index of the mode (built on first use); -1 if the store is full, -2 if its series does
+    not converge on the grid step."""
+    (slot, A_, G_, NG, KIND, TAU, HZ, HP, HAS, PP, CC_, ORD, KEY, COUNT, GP_, GAP_, S_, GS_,
+     CD_, DV, FR, OPT) = st
     key = _mode_key(phase, cz, cp, piece)
     if slot[key] >= 0:
         return slot[key]
@@ -183,10 +219,12 @@ def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,
         f_s = k * prm[S0] * e1 - k * eZ + k * eP + c * (ePD - eZD)
         h_z = -prm[MBN] * g * e1 + f_s
         m_x = prm[MBN]
+        damp_rate = ePD - eZD
     else:
         f_s = k * (prm[S0] - prm[L0]) * e1 + k * eP + c * ePD
         h_z = -prm[MBNT] * g * e1
         m_x = prm[MBNT]
+        damp_rate = ePD
     h_p = prm[MN] * g * e1 + prm[ETA] / prm[R] * tau - f_s
     if cz == 1 or cz == -1:
         h_z = h_z - fz_mag * cz * e1
@@ -270,44 +308,22 @@ def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,
     if order == 0:
         return -2
     Gn = G[:n].copy()
-    S = SS[:order * NY].copy()
-    GS = np.empty((order * n, NY))
+    S = S_[idx, :order * NY]  # the tables are built in their place in the store
+    S[:] = SS[:order * NY]
+    GS = GS_[idx, :order * n]
     for kk in range(order):
         GS[kk * n:(kk + 1) * n] = _mm(Gn, S[kk * NY:(kk + 1) * NY].copy())
-    # grid tables (hybrid.HybridSimulator._step_data and _segment_table)
-    # Phi = exp(A h) and the motor-work form over one step, W0 = int_0^h Phi(s)^T Qm Phi(s) ds,
-    # from the series Phi(s) = sum_k s^k S_k, exact to rounding on h by the choice of order
-    # (the single run takes them from expm and Van Loan's block exponential). With
-    # Qm = (tau e_pd^T + e_pd tau^T) / 2r: W0 = (M + M^T) / 2r, M = sum_j a_j B_j^T,
-    # a_j = S_j^T tau, B_j = sum_l h^(j+l+1) / (j+l+1) S_l[pdot row].
+    # grid tables: Phi = exp(A h) from the series, and the energy forms over one step,
+    # W = int_0^h Phi(s)^T Q Phi(s) ds, exact to rounding on h by the choice of order
     phi = np.zeros((NY, NY))
     for kk in range(order - 1, -1, -1):
         phi = phi * h + S[kk * NY:(kk + 1) * NY]
-    cw = np.empty(2 * order)
-    hp = h
-    for e_ in range(2 * order):
-        cw[e_] = hp / (e_ + 1)
-        hp *= h
-    M = np.zeros((NY, NY))
-    for j in range(order):
-        a = np.zeros(NY)
-        Bj = np.zeros(NY)
-        for q in range(NY):
-            aq = 0.0
-            for i in range(NY):
-                aq += S[j * NY + i, q] * tau[i]
-            a[q] = aq
-        for l in range(order):
-            c_ = cw[j + l]
-            for q in range(NY):
-                Bj[q] += c_ * S[l * NY + PD, q]
-        for q in range(NY):
-            for q2 in range(NY):
-                M[q, q2] += a[q] * Bj[q2]
-    W0 = (M + M.T) / (2.0 * prm[R])
+    W0 = _form(S, order, tau, _unit(PD), h) / prm[R]
+    damping = OPT[0] == 1
+    Wd = c * _form(S, order, damp_rate, damp_rate, h) if damping else W0
     GA = _mm(Gn, A)
-    GP = np.empty((N_STEPS * n, NY))
-    GAP = np.empty((N_STEPS * n, NY))
+    GP = GP_[idx, :N_STEPS * n]
+    GAP = GAP_[idx, :N_STEPS * n]
     prev = np.eye(NY)
     power = phi.copy()
     nxt = np.empty((NY, NY))  # buffers reused over the 48 steps: no allocation per step
@@ -321,10 +337,11 @@ def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,
         prev_t[:] = prev.T
         _mm_into(prev_t, W0, tmp)
         _mm_into(tmp, prev, term2)
-        if kk == 0:
-            CC_[idx, kk] = term2
-        else:
-            CC_[idx, kk] = CC_[idx, kk - 1] + term2
+        CC_[idx, kk] = term2 if kk == 0 else CC_[idx, kk - 1] + term2
+        if damping:
+            _mm_into(prev_t, Wd, tmp)
+            _mm_into(tmp, prev, term2)
+            CD_[idx, kk] = term2 if kk == 0 else CD_[idx, kk - 1] + term2
         prev[:] = power
         _mm_into(phi, power, nxt)
         power, nxt = nxt, power
@@ -342,17 +359,49 @@ def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,
     KEY[idx, 1] = cz
     KEY[idx, 2] = cp
     KEY[idx, 3] = piece
-    GPl.append(GP)
-    GAPl.append(GAP)
-    SSl.append(S)
-    GSl.append(GS)
+    DV[idx] = damp_rate
+    FR[idx, 0] = fz_mag * cz if free_z else 0.0
+    FR[idx, 1] = fp_mag * cp if free_p else 0.0
     slot[key] = idx
     COUNT[0] = idx + 1
     return idx
 
 
 @njit(cache=True)
-def _pieces(prm: np.ndarray, law: np.ndarray) -> np.ndarray:
+def _form(S: np.ndarray, order: int, u: np.ndarray, v: np.ndarray, h: float) -> np.ndarray:
+    """The symmetric W with y0^T W y0 = int_0^h (u . y(s)) (v . y(s)) ds for
+    y(s) = sum_k s^k S_k y0: W = sym(sum_jl a_j b_l^T h^(j+l+1) / (j+l+1)), a_j = S_j^T u,
+    b_l = S_l^T v."""
+    cw = np.empty(2 * order)
+    hp = h
+    for e_ in range(2 * order):
+        cw[e_] = hp / (e_ + 1)
+        hp *= h
+    a = np.zeros((order, NY))
+    b = np.zeros((order, NY))
+    for j in range(order):
+        for q in range(NY):
+            sa = 0.0
+            sb = 0.0
+            for i in range(NY):
+                sa += S[j * NY + i, q] * u[i]
+                sb += S[j * NY + i, q] * v[i]
+            a[j, q] = sa
+            b[j, q] = sb
+    M = np.zeros((NY, NY))
+    for j in range(order):
+        Bj = np.zeros(NY)
+        for l in range(order):
+            for q in range(NY):
+                Bj[q] += cw[j + l] * b[l, q]
+        for q in range(NY):
+            for q2 in range(NY):
+                M[q, q2] += a[j, q] * Bj[q2]
+    return 0.5 * (M + M.T)
+
+
+@njit(cache=True)
+def pieces(prm: np.ndarray, law: np.ndarray) -> np.ndarray:
     """All torque pieces as rows: pv[phase, piece]."""
     pv = np.empty((2, 5, NY))
     for ph in range(2):
@@ -378,7 +427,7 @@ def _rowdot(M: np.ndarray, m: int, i: int, y: np.ndarray) -> float:
 @njit(cache=True)
 def _applied(pv: np.ndarray, phase: int, y: np.ndarray) -> int:
     """Bit mask of the pieces (law, hi_flat, hi_slope, lo_flat, lo_slope) giving the applied
-    torque at y (hybrid.HybridSimulator._applied_piece)."""
+    torque at y."""
     law_v = _dot6(pv[phase, 0], y)
     hf = _dot6(pv[phase, 1], y)
     hs = _dot6(pv[phase, 2], y)
@@ -439,7 +488,8 @@ def _consistent(A_: np.ndarray, HZ: np.ndarray, HP: np.ndarray, KEY: np.ndarray,
 @njit(cache=True)
 def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
             y: np.ndarray, h: float) -> int:
-    """hybrid.HybridSimulator._select_mode: the mode consistent at y (ties looked ahead)."""
+    """The mode consistent at y (ties looked ahead); negative: a status (-1 store full, -2 too
+    stiff)."""
     slot, A_, HZ, HP, KEY = st[0], st[1], st[6], st[7], st[12]
     fz_mag, fp_mag = _friction(prm, phase)
     z, zd, p, pd = y[0], y[1], y[2], y[3]
@@ -500,20 +550,31 @@ def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
 
 
 @njit(cache=True)
-def _record(ev: np.ndarray, n: int, t: float, kind: int, y: np.ndarray, work: float) -> int:
+def _record(ev: np.ndarray, n: int, t: float, kind: int, y: np.ndarray, work: float,
+            before: np.ndarray) -> int:
     if n < ev.shape[0]:
         ev[n, 0] = t
         ev[n, 1] = kind
         ev[n, 2:6] = y[:4]
         ev[n, 6] = work
+        ev[n, 7:11] = before[:4]
     return n + 1
+
+
+@njit(cache=True)
+def _kinetic(prm: np.ndarray, y: np.ndarray, phase: int) -> float:
+    """model.kinetic_energy over the kernel's parameters: J = (alpha - m_n) r^2."""
+    m_x = (prm[MBN] if phase == 1 else prm[MBNT]) - prm[MN]
+    zd, pd = y[ZD], y[PD]
+    return 0.5 * ((prm[ALPHA] - prm[MN]) * pd * pd + m_x * zd * zd + prm[MN] * (zd - pd) ** 2)
 
 
 @njit(cache=True)
 def _handle(NG: np.ndarray, KIND: np.ndarray, KEY: np.ndarray, prm: np.ndarray, m: int,
             hits: np.ndarray, y: np.ndarray, phase: int, t: float, ev: np.ndarray, n_ev: int,
-            work: float) -> tuple[int, int, int]:
-    """hybrid.HybridSimulator._handle: reset maps at an event; returns (phase, n_ev, hops+)."""
+            work: float, led: np.ndarray) -> tuple[int, int, int]:
+    """The reset maps at an event (model.touchdown, liftoff, stop_impact, the Zeno lock), their
+    losses booked in ``led``; returns (phase, n_ev, hops+)."""
     ng = NG[m]
     has = np.zeros(9, np.bool_)
     for i in range(ng):
@@ -521,19 +582,25 @@ def _handle(NG: np.ndarray, KIND: np.ndarray, KEY: np.ndarray, prm: np.ndarray, 
             has[KIND[m, i]] = True
     cp = KEY[m, 2]
     hop = 0
+    before = y.copy()
     if has[G_CONTACT]:
         y[Z] = prm[L0]
         zd = y[ZD]
         if phase == 0 and zd < 0:
+            led[L_TD] += 0.5 * (prm[MBNT] - prm[MBN]) * zd * zd
             phase = 1
             hop = 1
-            n_ev = _record(ev, n_ev, t, EV_TD, y, work)
+            n_ev = _record(ev, n_ev, t, EV_TD, y, work, before)
         elif phase == 1 and 0 < zd < V_LOCK:
+            # hops of vanishing height: the body comes to rest on the leg stop
+            e0 = _kinetic(prm, y, 1)
             pdot = 0.0 if cp == STOP else y[PD] - prm[MN] / prm[ALPHA] * zd
             y[ZD] = 0.0
             y[PD] = pdot
-            n_ev = _record(ev, n_ev, t, EV_LOCK, y, work)
+            led[L_LOCK] += e0 - _kinetic(prm, y, 1)
+            n_ev = _record(ev, n_ev, t, EV_LOCK, y, work, before)
         elif phase == 1 and zd > 0:
+            e0 = _kinetic(prm, y, 1)
             if cp == STOP:
                 y[ZD] = prm[MBN] / prm[MBNT] * zd
                 y[PD] = 0.0
@@ -544,22 +611,25 @@ def _handle(NG: np.ndarray, KIND: np.ndarray, KEY: np.ndarray, prm: np.ndarray, 
                 y[PD] = y[PD] + prm[MN] / a * (znew - zd)
                 y[ZD] = znew
             phase = 0
-            n_ev = _record(ev, n_ev, t, EV_LO, y, work)
+            led[L_LO] += e0 - _kinetic(prm, y, 0)
+            n_ev = _record(ev, n_ev, t, EV_LO, y, work, before)
     if has[G_STOP] and y[PD] <= 0:
         y[P] = prm[PMIN]
+        e0 = _kinetic(prm, y, phase)
         m_x = prm[MBN] if phase == 1 else prm[MBNT]
         y[ZD] = y[ZD] - prm[MN] / m_x * y[PD]
         y[PD] = 0.0
-        n_ev = _record(ev, n_ev, t, EV_STOP, y, work)
+        led[L_STOP] += e0 - _kinetic(prm, y, phase)
+        n_ev = _record(ev, n_ev, t, EV_STOP, y, work, before)
     if has[G_VELZ]:
         y[ZD] = 0.0
-        n_ev = _record(ev, n_ev, t, EV_APEX if phase == 0 else EV_BOTTOM, y, work)
+        n_ev = _record(ev, n_ev, t, EV_APEX if phase == 0 else EV_BOTTOM, y, work, before)
     if has[G_VELP]:
         y[PD] = 0.0
-        n_ev = _record(ev, n_ev, t, EV_PDZ, y, work)
+        n_ev = _record(ev, n_ev, t, EV_PDZ, y, work, before)
     for gk in (G_UNLOCK, G_SLIPZ, G_SLIPP, G_RELEASE, G_TORQUE):
         if has[gk]:
-            n_ev = _record(ev, n_ev, t, _GUARD_EVENT[gk], y, work)
+            n_ev = _record(ev, n_ev, t, _GUARD_EVENT[gk], y, work, before)
     return phase, n_ev, hop
 
 
@@ -578,9 +648,9 @@ def _eval3(c: np.ndarray, t: float, deriv: bool) -> tuple[float, float]:
 
 @njit(cache=True)
 def _root(c: np.ndarray, deriv: bool, s0: float, hi: float) -> float:
-    """What _kernel._bisect returns (the zero on (0, hi], to 1e-15 s, from the side past it),
-    by Newton's method kept inside the bracket, with bisection where Newton leaves it: a few
-    iterations instead of about 45."""
+    """The zero on (0, hi] of the polynomial (or of its derivative), the sign at 0 taken as
+    s0, to 1e-15 s, from the side past it: Newton's method kept inside the bracket, with
+    bisection where Newton leaves it (a few iterations instead of bisection's 45)."""
     lo = 0.0
     x = hi
     for _ in range(100):
@@ -619,27 +689,33 @@ def _root(c: np.ndarray, deriv: bool, s0: float, hi: float) -> float:
 
 
 @njit(cache=True, fastmath=FAST)
-def _work(V: np.ndarray, tau: np.ndarray, r: float, t: float) -> float:
-    """Motor work over [0, t] for y(s) = sum_k s^k V[k]: the integral of (tau . y) pdot / r,
-    which is _kernel._gram2's y^T Qm y with Qm = sym(tau e_pdot^T) / r, in O(order^2)."""
+def _pair(V: np.ndarray, u: np.ndarray, v: np.ndarray, t: float) -> float:
+    """The integral over [0, t] of (u . y)(v . y) for y(s) = sum_k s^k V[k], in O(order^2)."""
     n = V.shape[0]
     w = np.empty(2 * n)
     tp = t
     for e in range(1, 2 * n + 1):
         w[e - 1] = tp / e
         tp *= t
-    a = 0.0
+    a = np.empty(n)
+    b = np.empty(n)
     for j in range(n):
-        tj = 0.0
+        sa = 0.0
+        sb = 0.0
         for i in range(NY):
-            tj += tau[i] * V[j, i]
-        if tj == 0.0:
+            sa += u[i] * V[j, i]
+            sb += v[i] * V[j, i]
+        a[j] = sa
+        b[j] = sb
+    acc = 0.0
+    for j in range(n):
+        if a[j] == 0.0:
             continue
-        acc = 0.0
+        inner = 0.0
         for l in range(n):
-            acc += V[l, PD] * w[j + l]
-        a += tj * acc
-    return a / r
+            inner += b[l] * w[j + l]
+        acc += a[j] * inner
+    return acc
 
 
 @njit(cache=True, fastmath=FAST)
@@ -657,7 +733,7 @@ def _quad(y: np.ndarray, Q: np.ndarray) -> float:
 def _guard_series(GS: np.ndarray, y: np.ndarray, order: int, n_g: int, cT: np.ndarray,
                   s0: np.ndarray) -> None:
     """Into cT[i, k] the k-th Taylor coefficient of guard i from y (GS @ y, one row per guard
-    so a guard's polynomial is contiguous), and into s0 _kernel._start_signs of them."""
+    so a guard's polynomial is contiguous), and into s0 the side each starts on."""
     for kk in range(order):
         for i in range(n_g):
             acc = 0.0
@@ -671,18 +747,20 @@ def _guard_series(GS: np.ndarray, y: np.ndarray, order: int, n_g: int, cT: np.nd
 
 @njit(cache=True, fastmath=FAST)
 def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
-             GP: np.ndarray, GAP: np.ndarray, C: np.ndarray, S: np.ndarray, GS: np.ndarray,
-             tau: np.ndarray, r: float):
-    """_kernel.advance_mode step for step (the same grid jumps, brackets, grazing checks and
-    bisection), with the small products written as loops and only the motor-work form.
-    A second copy on purpose (different arithmetic, the single run's kernel left as it is): a
-    fix to the algorithm in one belongs in the other. Returns (event, t, y, motor_work, hits)."""
-    n_steps = P.shape[0]
-    n_g = GP.shape[0] // n_steps
-    order = S.shape[0] // NY
+             GP: np.ndarray, GAP: np.ndarray, C: np.ndarray, CD: np.ndarray, S: np.ndarray,
+             GS: np.ndarray, n_g: int, order: int, tau: np.ndarray, r: float, dvec: np.ndarray,
+             c_damp: float, damping: bool):
+    """Advance from ``y0`` at ``t0`` towards ``t_end`` in one mode: jump over grid steps in
+    which no guard comes near zero, then locate the first crossing on the series.
+
+    Returns (event, t, y, motor_work, damping_loss, hits): ``event`` is False when ``t_end``
+    was reached; otherwise ``hits`` flags the guards that reached zero at ``t``. The damping
+    loss is integrated only with ``damping`` (the batch leaves it out)."""
     y = y0.copy()
     t = t0
     work = 0.0
+    damp = 0.0
+    e_pd = _unit(PD)
     hits = np.zeros(n_g, dtype=np.bool_)
     cT = np.empty((n_g, order))  # buffers filled in place: no allocation per grid jump
     s0 = np.empty(n_g)
@@ -691,8 +769,8 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
     while True:
         remaining = t_end - t
         if remaining <= 1e-15:
-            return False, t_end, y, work, hits
-        m = min(int(remaining / h * (1.0 + 1e-12)), n_steps)
+            return False, t_end, y, work, damp, hits
+        m = min(int(remaining / h * (1.0 + 1e-12)), N_STEPS)
         _guard_series(GS, y, order, n_g, cT, s0)
         if m > 0:
             k = m
@@ -707,7 +785,7 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
                     for q in range(NY):
                         g += GP[row, q] * y[q]
                         d += GAP[row, q] * y[q]
-                    if s0[i] != 0.0 and (s0[i] * g <= 0.0 or abs(g) <= 1e-12
+                    if s0[i] != 0.0 and (s0[i] * g <= 0.0 or abs(g) <= NEAR_ZERO
                                          or (s0[i] * dprev[i] < 0.0 and s0[i] * d > 0.0)):
                         bad = True
                     dprev[i] = d
@@ -716,6 +794,8 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
                     break
             if k > 0:
                 work += _quad(y, C[k - 1])
+                if damping:
+                    damp += _quad(y, CD[k - 1])
                 y = _mv(P[k - 1], y, NY)
                 t += k * h
                 if k == m:
@@ -728,7 +808,7 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
         for i in range(n_g):
             roots[i] = np.inf
             s = s0[i]
-            if s == 0.0:
+            if s == 0.0:  # identically zero in this mode (a tie held by a stop)
                 continue
             c = cT[i]
             g_end = _horner(c, step)
@@ -737,7 +817,7 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
             else:
                 d_start = c[1]
                 d_end = _dhorner(c, step)
-                if s * d_start < 0.0 and s * d_end > 0.0:
+                if s * d_start < 0.0 and s * d_end > 0.0:  # turned back: check the extremum
                     t_star = _root(c, True, -s, step)
                     if s * _horner(c, t_star) <= 0.0:
                         roots[i] = _root(c, False, s, t_star)
@@ -745,7 +825,9 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
                 t_first = roots[i]
         V = _mv(S, y, order * NY).reshape(order, NY)
         t_piece = step if t_first == np.inf else t_first
-        work += _work(V, tau, r, t_piece)
+        work += _pair(V, tau, e_pd, t_piece) / r
+        if damping:
+            damp += c_damp * _pair(V, dvec, dvec, t_piece)
         y_new = np.zeros(NY)
         for kk in range(order - 1, -1, -1):
             for q in range(NY):
@@ -756,49 +838,79 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
             continue
         for i in range(n_g):
             hits[i] = roots[i] <= t_first + 1e-12
-        return True, t + t_first, y_new, work, hits
+        return True, t + t_first, y_new, work, damp, hits
+
+
+@njit(cache=True)
+def select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
+           y: np.ndarray, h: float) -> int:
+    """The mode consistent at y, built if new (a negative value is a status: -1 too many
+    modes, -2 too stiff)."""
+    return _select(st, prm, law, pv, phase, y, h)
+
+
+@njit(cache=True)
+def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
+        y: np.ndarray, t: float, phase: int, m: int, t_end: float, h: float, ev: np.ndarray,
+        led: np.ndarray, stance_work: float, damping: bool,
+        stop_when_full: bool) -> tuple[int, float, int, int, int, int, float]:
+    """From ``y`` (augmented, 6; updated in place) at ``t`` in ``phase`` and mode ``m`` (-1:
+    select it) to ``t_end``, events into ``ev``, the ledger into ``led``.
+
+    Returns (status, t, phase, m, n_events, hops, stance_motor_work). With
+    ``stop_when_full`` it returns status 4 between two events when ``ev`` is nearly full (call
+    again to go on); without, events past its end are counted, not kept (status 4 at the end).
+    """
+    prm_eta = prm[ETA]
+    n_ev = 0
+    hops = 0
+    same_instant = 0
+    if m < 0:
+        m = _select(st, prm, law, pv, phase, y, h)
+    while True:
+        if m < 0:
+            return (3 if m == -1 else 2), t, phase, m, n_ev, hops, stance_work
+        if stop_when_full and n_ev > ev.shape[0] - 16:
+            return 4, t, phase, m, n_ev, hops, stance_work
+        n = st[3][m]
+        order = st[11][m]
+        event, t_new, y_new, work, damp, hits = _advance(
+            y, t, t_end, h, st[9][m], st[14][m], st[15][m], st[10][m], st[18][m], st[16][m],
+            st[17][m], n, order, st[5][m], prm[R], st[19][m], prm[CC], damping)
+        fr = st[20][m]
+        led[L_MOTOR] += work
+        led[L_SCREW] += (1.0 - prm_eta) * work
+        led[L_DAMP] += damp
+        led[L_FRICTION] += fr[0] * (y_new[Z] - y[Z]) + fr[1] * (y_new[P] - y[P])
+        if phase == 1:
+            stance_work += work
+        dt = t_new - t
+        y[:] = y_new
+        t = t_new
+        if not event:
+            status = 4 if n_ev > ev.shape[0] else 0
+            return status, t, phase, m, min(n_ev, ev.shape[0]), hops, stance_work
+        same_instant = same_instant + 1 if dt <= 1e-12 else 0
+        if same_instant > ZENO_LIMIT:
+            return 1, t, phase, m, min(n_ev, ev.shape[0]), hops, stance_work
+        phase, n_ev, hop = _handle(st[3], st[4], st[12], prm, m, hits, y, phase, t, ev, n_ev,
+                                   stance_work, led)
+        hops += hop
+        m = _select(st, prm, law, pv, phase, y, h)
 
 
 @njit(cache=True)
 def run_one(prm: np.ndarray, law: np.ndarray, y0: np.ndarray, phase0: int, t_end: float,
             h: float, ev: np.ndarray) -> tuple[int, int, np.ndarray, int, float, int]:
-    """One run from y0 (augmented, 6) in phase0 to t_end; events into ``ev``.
-
-    Returns (status, n_events, y_end, phase_end, stance_motor_work, hops).
-
-    (perf: numba's reference counting was about 40 % of this kernel's time; fewer
-    calls that pass arrays made it faster, per-thread copies of the shared rows did not.)"""
-    st = _new_store()
-    pv = _pieces(prm, law)
+    """One run of the batch from y0 (augmented, 6) in phase0 at t = 0 to t_end, with a store
+    of its own; returns (status, n_events, y_end, phase_end, stance_motor_work, hops)."""
+    st = new_store(False)
+    pv = pieces(prm, law)
     y = y0.copy()
-    t = 0.0
-    phase = phase0
-    n_ev = 0
-    hops = 0
-    stance_work = 0.0
-    same_instant = 0
-    m = _select(st, prm, law, pv, phase, y, h)
-    while True:
-        if m < 0:
-            return (3 if m == -1 else 2), n_ev, y, phase, stance_work, hops
-        event, t_new, y_new, work, hits = _advance(
-            y, t, t_end, h, st[9][m], st[14][m + 1], st[15][m + 1], st[10][m], st[16][m + 1],
-            st[17][m + 1], st[5][m], prm[R])
-        if phase == 1:
-            stance_work += work
-        dt = t_new - t
-        y = y_new
-        t = t_new
-        if not event:
-            status = 4 if n_ev > ev.shape[0] else 0
-            return status, min(n_ev, ev.shape[0]), y, phase, stance_work, hops
-        same_instant = same_instant + 1 if dt <= 1e-12 else 0
-        if same_instant > ZENO_LIMIT:
-            return 1, min(n_ev, ev.shape[0]), y, phase, stance_work, hops
-        phase, n_ev, hop = _handle(st[3], st[4], st[12], prm, m, hits, y, phase, t, ev, n_ev,
-                                   stance_work)
-        hops += hop
-        m = _select(st, prm, law, pv, phase, y, h)
+    led = np.zeros(len(LEDGER_NAMES))
+    status, _t, phase, _m, n_ev, hops, work = run(st, prm, law, pv, y, 0.0, phase0, -1, t_end,
+                                                  h, ev, led, 0.0, False, False)
+    return status, n_ev, y, phase, work, hops
 
 
 @njit(cache=True, parallel=True)

@@ -44,6 +44,18 @@ def main() -> None:
     print(f"speed ratio: {t_ref / best:.1f}x (target >= 100x)")
     print(f"largest apex-height difference over {n} apexes: {diff:.2e} m (target <= 1e-5 m)")
     print(f"apex counts: baseline {len(apex_ref)}, simulator {len(apex_sim)}")
+    # the plant node's step: a new held torque every 1 ms period
+    held, step_best = HybridSimulator(prm), float("inf")
+    for _ in range(3):
+        held.reset(x0)
+        t0 = time.perf_counter()
+        for k in range(20_000):
+            held.set_input(0.8 if k % 400 < 150 else 0.0)
+            held.advance(1e-3)
+            held.applied_torque()
+        step_best = min(step_best, time.perf_counter() - t0)
+    print(f"plant step (set_input, advance 1 ms, applied_torque): {step_best / 20:.1f} us "
+          "(best of 3 x 20,000)")
 
 
 if __name__ == "__main__":

@@ -10,12 +10,17 @@ from hopper_msgs.msg import LegSensors, PlantInfo, TorqueCommand
 N_SAMPLES = 600
 
 
+def _commander(g):
+    """The test's node, the QoS of the plant's streams, and a torque command publisher."""
+    node = g.rcl()
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    return node, qos, node.create_publisher(TorqueCommand, "/hopper/torque_command", qos)
+
+
 def _run_lockstep(tmp_path, seed: int, garbage: bool = False):
     g = Graph(tmp_path)
     try:
-        node = g.rcl()
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        pub = node.create_publisher(TorqueCommand, "/hopper/torque_command", qos)
+        node, qos, pub = _commander(g)
         samples: list[LegSensors] = []
 
         def answer(msg: LegSensors) -> None:
@@ -106,9 +111,7 @@ def test_bad_parameter_names_itself_at_start_up(tmp_path):
 def test_realtime_mode_holds_a_command_then_drops_a_stale_one_to_zero(tmp_path):
     g = Graph(tmp_path)
     try:
-        node = g.rcl()
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        pub = node.create_publisher(TorqueCommand, "/hopper/torque_command", qos)
+        node, qos, pub = _commander(g)
         samples: list[LegSensors] = []
         sending = [True]
 

@@ -31,6 +31,13 @@ def _start_graph(g):
     return cfg, procs
 
 
+def _streams(g):
+    """The plant's truth, its sensor samples and the commands, as they arrive."""
+    return (g.collect(HopperState, "/hopper/sim/truth", QOS),
+            g.collect(LegSensors, "/hopper/sensors", QOS),
+            g.collect(TorqueCommand, "/hopper/torque_command", QOS))
+
+
 def _apexes(truth, t0, t1):
     """Apex heights (z max of each flight) in the truth stream between t0 and t1."""
     out, best = [], None
@@ -70,9 +77,7 @@ def _assert_resumed(apexes):
 def test_controller_killed_mid_stance_then_restarted(tmp_path):
     g = Graph(tmp_path)
     try:
-        truth = g.collect(HopperState, "/hopper/sim/truth", QOS)
-        sensors = g.collect(LegSensors, "/hopper/sensors", QOS)
-        commands = g.collect(TorqueCommand, "/hopper/torque_command", QOS)
+        truth, sensors, commands = _streams(g)
         cfg, procs = _start_graph(g)
         # Mid-stance, for sure: this process sees the streams tens of ms late, and at 2x real
         # time that is a good part of a 0.16 s stance, so the plant is paused (its service),
@@ -126,9 +131,7 @@ def test_controller_killed_mid_stance_then_restarted(tmp_path):
 def test_estimator_killed_and_restarted(tmp_path):
     g = Graph(tmp_path)
     try:
-        truth = g.collect(HopperState, "/hopper/sim/truth", QOS)
-        sensors = g.collect(LegSensors, "/hopper/sensors", QOS)
-        commands = g.collect(TorqueCommand, "/hopper/torque_command", QOS)
+        truth, sensors, commands = _streams(g)
         cfg, procs = _start_graph(g)
         assert g.spin_until(lambda: truth and truth[-1].hop >= 3 and commands, timeout=120)
         g.kill(procs["estimator"])

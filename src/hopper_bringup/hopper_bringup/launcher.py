@@ -155,6 +155,12 @@ def node_commands(params_file: Path, controller: str, seed: int, workdir: Path,
     one process, ``ros2 run hopper_bringup graph``, holds every node but the live view."""
     specs = node_specs(params_file, controller, seed, record, duration, plant, port, arm, cpus,
                        view)
+    return commands_for(specs, params_file, workdir, compose)
+
+
+def commands_for(specs: list[dict], params_file: str | Path, workdir: Path,
+                 compose: bool = False) -> list[tuple[str, list[str]]]:
+    """:func:`node_commands` for the graph ``specs`` (from :func:`node_specs`)."""
     extra = write_overrides(workdir, {s["name"]: s["parameters"][1] for s in specs})
     files = ["--ros-args", "--params-file", str(params_file), "--params-file", str(extra)]
     alone = [s for s in specs if not compose or s["name"] == "view"]

@@ -7,7 +7,7 @@ It is a thin mirror of the launcher: the node list and their arguments come from
 ``hopper_bringup.launcher.node_specs`` so the two cannot drift apart.
 """
 
-from hopper_bringup.launcher import node_specs
+from hopper_bringup.launcher import commands_for, node_specs
 
 
 def generate_launch_description():
@@ -21,8 +21,6 @@ def generate_launch_description():
     def nodes(context):
         import tempfile
         from pathlib import Path
-
-        from hopper_bringup.launcher import node_commands
 
         def arg(name: str) -> str:
             return LaunchConfiguration(name).perform(context)
@@ -51,10 +49,9 @@ def generate_launch_description():
         # exactly as ./hopper run passes them (a parameters dict would land under /**, which
         # the configuration's node sections beat)
         workdir = Path(tempfile.mkdtemp(prefix="hopper-launch-"))
-        (name, cmd), *_ = node_commands(Path(params), workdir=workdir, compose=compose,
-                                        **options)
-        files = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--params-file"]
         specs = node_specs(params, **options)
+        (_name, cmd), *_ = commands_for(specs, params, workdir, compose)
+        files = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--params-file"]
         nodes = [Node(package=s["package"], executable=s["executable"], name=s["name"],
                       parameters=files, output="screen")
                  for s in specs if not compose or s["name"] == "view"]

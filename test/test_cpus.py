@@ -109,7 +109,7 @@ def test_a_bad_cpus_parameter_names_itself_and_the_allowed_cpus():
     try:
         extra = write_overrides(g.tmp, {"controller": {"cpus": "99"}})
         p = g.start("hopper_control", "controller", "--params-file", str(default_config()),
-                    "--params-file", str(extra))
+                    "--params-file", str(extra), expect=2)
         assert p.popen.wait(timeout=60) == 2
         assert f"cpus = '99': allowed: CPUs of {cpu_text(ALLOWED)}" in p.stderr()
     finally:
@@ -164,7 +164,7 @@ def test_a_nodes_rt_priority_puts_all_its_threads_on_sched_fifo():
         assert "SCHED_FIFO priority 7" in p.stderr()
         assert _policies(p.popen.pid) == {os.SCHED_FIFO}
         bad = g.start("hopper_control", "controller", "--params-file", str(default_config()),
-                      "-p", "rt_priority:=100")
+                      "-p", "rt_priority:=100", expect=2)
         assert bad.popen.wait(timeout=60) == 2
         assert "rt_priority = 100: allowed range is [0, 99]" in bad.stderr()
     finally:

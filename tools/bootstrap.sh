@@ -36,5 +36,10 @@ if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
       --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$root/.venv/bin/python" \
       >log/colcon-build.txt 2>&1 ) || { mkdir -p log; tail -n 40 log/colcon-build.txt >&2;
         log "colcon build failed (full log: log/colcon-build.txt)"; exit 1; }
+  log "compiling the simulation engine (once per build, about a minute)"
+  # shellcheck disable=SC1091
+  ( source .venv/bin/activate; set +u; source install/setup.bash; set -u
+    python -c "from hopper_sim.hybrid import warm_up; warm_up()" ) >>log/colcon-build.txt 2>&1 \
+    || { tail -n 20 log/colcon-build.txt >&2; log "engine compilation failed"; exit 1; }
   echo "$src_hash" > install/.hopper-src
 fi

@@ -60,6 +60,10 @@ class Recorder(Node):
                 msg_class(known[topic]), topic,
                 lambda data, topic=topic: self.on_message(topic, data), qos, raw=True))
         self.sensor_count = 0
+        # a lockstep plant sends a sample again when an answer may have been lost, and the chain
+        # answers it with the same bytes: the bag keeps one copy of each
+        self.last: dict[str, bytes] = {}
+        self.repeats = 0
         # a lockstep plant holds for a recorder that falls behind, for as long as it lives
         self.pub_progress = self.create_publisher(Time, "/hopper/recorder/progress",
                                                   watch_qos(declare_lease(self)))
@@ -68,9 +72,16 @@ class Recorder(Node):
     def on_exit(self) -> None:
         """Finish the bag: summary, statistics, metadata.yaml."""
         self.bag.close()
+        if self.repeats:
+            self.get_logger().info(f"{self.repeats} repeated messages kept once")
 
     def on_message(self, topic: str, data: bytes) -> None:
-        """Serialized message -> bag, stamped with its receive time."""
+        """Serialized message -> bag, stamped with its receive time (a repeat of the last one on
+        its topic, the same bytes, is counted, not written)."""
+        if self.last.get(topic) == data:
+            self.repeats += 1
+            return
+        self.last[topic] = data
         self.bag.write(topic, data, time.time_ns())
         if topic == "/hopper/sensors":
             self.sensor_count += 1

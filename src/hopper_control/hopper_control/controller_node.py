@@ -40,6 +40,12 @@ class Controller(Node):
         except (ParameterError, ValueError) as exc:
             fail(self, exc)
         self.add_on_set_parameters_callback(self.on_set)
+        # the state stream is the hot path: served outside the executor (hopper_runtime.loop),
+        # as CDR bytes (hopper_runtime.wire); the cycle's events come from it too (cycle.py).
+        # Its reader first: a lockstep plant starts once it sees the command writer
+        self.hot_subscriptions = [
+            self.create_subscription(HopperState, "/hopper/state", self.on_state, QOS,
+                                     raw=True)]
         self.pub_cmd = HotPublisher(self.create_publisher(TorqueCommand, "/hopper/torque_command",
                                                           stream_qos(lease)))
         # latched history: a late joiner (the launcher, a recorder: a lockstep run is fast)
@@ -48,11 +54,6 @@ class Controller(Node):
         self.pub_hop = self.create_publisher(HopSummary, "/hopper/hop_summary", QoSProfile(
             depth=100, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL, **live_qos_policies(lease)))
-        # the state stream is the hot path: served outside the executor (hopper_runtime.loop),
-        # as CDR bytes (hopper_runtime.wire); the cycle's events come from it too (cycle.py)
-        self.hot_subscriptions = [
-            self.create_subscription(HopperState, "/hopper/state", self.on_state, QOS,
-                                     raw=True)]
         # a lockstep plant's time stands still while it waits: the state timeout counts sample
         # time there and so cannot expire; in realtime and on hardware it counts wall time
         self.lockstep = True

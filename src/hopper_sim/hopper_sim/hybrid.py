@@ -255,5 +255,17 @@ class HybridSimulator:
         return new_events
 
 
+def warm_up() -> None:
+    """Compile the engine's single-run entry points into numba's cache beside the installed
+    module (the set-up does it after a build, so that no node compiles them at its start)."""
+    prm = HopperParams()
+    for law in (TorqueLaw.held(), TorqueLaw.paper(prm, 1.2, 80.0, 10.0)):
+        sim = HybridSimulator(prm, law)
+        sim.reset(State(0.7, 0.0, prm.p_min, 0.0))
+        sim.set_input(0.5)
+        sim.applied_torque()
+        sim.advance(0.6)
+
+
 __all__ = ["LOCK", "NY", "PIECES", "STOP", "STUCK", "Event", "HybridSimulator", "Ledger",
-           "TorqueLaw", "initial_phase", "law_array", "param_vector"]
+           "TorqueLaw", "initial_phase", "law_array", "param_vector", "warm_up"]

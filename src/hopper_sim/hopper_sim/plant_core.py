@@ -11,7 +11,11 @@ sample's, for as long as the controller and the estimator live (a peer is gone o
 ROS graph says so, :mod:`hopper_sim.peers`); nothing is decided by wall time while they live.
 A peer gone: zero torque at ``degraded_pace`` simulated seconds per wall second, until a
 command answers a recent sample again. A reader or command writer that matched after a sample
-went out may have missed it: the same bytes go out again. Realtime: the simulated time follows
+went out may have missed it, and a message of the chain may have been lost before its reader
+matched (a node that started late): the same bytes go out again, at once for a new match and
+every ``SEND_AGAIN_AFTER`` without an answer. A repeat changes nothing but a counter: the
+estimator and the controller answer a sample they answered with the same bytes, the plant
+counts a second answer stale, and the recorder keeps one copy. Realtime: the simulated time follows
 the clock; a late tick takes the steps it missed (counted), and a command older than
 ``command_timeout`` is stale (zero torque).
 """
@@ -33,6 +37,7 @@ from hopper_sim.sensors import SensorModel, SensorSampler
 
 TIMING_MODES = ("lockstep", "realtime")
 LOOK_AFTER = 0.01  # s of wall time waiting for a command before the plant looks at its peers
+SEND_AGAIN_AFTER = 0.5  # s of wall time without an answer: the sample goes out again
 MAX_CATCH_UP = 20  # steps one timer call may take (realtime behind, degraded pace)
 RECORDER_REPORT = 20  # samples between a recorder's progress reports
 BACK_WITHIN = 0.05  # s: a degraded plant takes a command this recent as its controller's return
@@ -131,7 +136,7 @@ class PlantCore:
         self.started = self.degraded = self.finished = False
         self.rt_origin: float | None = None
         self.brake.cancel()
-        self.waiting_since = self.clock()
+        self.waiting_since = self.sent_again_at = self.clock()
 
     @property
     def now_ns(self) -> int:
@@ -144,7 +149,7 @@ class PlantCore:
                   float(self.sim.y[5]))
         ns = self.now_ns
         self.readers, self.writers = self.port.send_sample(ns, values)
-        self.waiting_since = self.clock()
+        self.waiting_since = self.sent_again_at = self.clock()
         self.gate.sample_sent(ns, self.waiting_since)
 
     def step(self, torque: float) -> None:
@@ -212,7 +217,7 @@ class PlantCore:
     def pause(self, paused: bool) -> None:
         self.paused = paused
         if not paused:
-            self.waiting_since = self.clock()
+            self.waiting_since = self.sent_again_at = self.clock()
             if self.pending is not None:  # answered while paused (else the answer is coming)
                 torque, self.pending = self.pending, None
                 self.answer(torque)
@@ -245,12 +250,13 @@ class PlantCore:
         if now - self.waiting_since < LOOK_AFTER:  # the answer is usually on its way
             return
         readers, writers = self.port.matched()
-        if readers > self.readers or writers > self.writers:
+        if (readers > self.readers or writers > self.writers
+                or now - self.sent_again_at >= SEND_AGAIN_AFTER):
             # one side matched after the sample (or its answer) went out and may have missed
-            # it: the same bytes again; the estimator and the controller answer a repeated
-            # sample with the same bytes (a second answer is counted stale)
+            # it, or a message of the chain was lost before its reader matched: the same bytes
             self.port.send_again()
             self.counts["samples_sent_again"] += 1
+            self.sent_again_at = now
         self.readers, self.writers = readers, writers
         lost = [p.name for p in (self.controller, self.estimator) if self.port.gone(p)]
         if lost:

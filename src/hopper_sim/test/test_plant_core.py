@@ -7,7 +7,13 @@ import pytest
 
 from hopper_sim.params import HopperParams, ParameterError
 from hopper_sim.peers import Peer
-from hopper_sim.plant_core import LOOK_AFTER, MAX_CATCH_UP, PlantConfig, PlantCore
+from hopper_sim.plant_core import (
+    LOOK_AFTER,
+    MAX_CATCH_UP,
+    SEND_AGAIN_AFTER,
+    PlantConfig,
+    PlantCore,
+)
 
 PRM = HopperParams()
 
@@ -123,6 +129,28 @@ def test_a_reader_that_matched_after_the_sample_gets_it_again():
     assert node.again == 1 and core.counts["samples_sent_again"] == 1
     core.lockstep_tick()
     assert node.again == 1  # once per new match
+
+
+def test_a_sample_without_an_answer_goes_out_again_until_answered():
+    """A message of the chain lost before its reader matched (a late node): the same bytes
+    again every SEND_AGAIN_AFTER, the physics untouched."""
+    core, node, clock = _plant()
+    core.lockstep_tick()
+    clock.t += SEND_AGAIN_AFTER / 2
+    core.lockstep_tick()
+    assert node.again == 0
+    clock.t += SEND_AGAIN_AFTER / 2
+    core.lockstep_tick()
+    assert node.again == 1
+    clock.t += SEND_AGAIN_AFTER / 4
+    core.lockstep_tick()
+    assert node.again == 1  # not again before another SEND_AGAIN_AFTER
+    clock.t += SEND_AGAIN_AFTER
+    core.lockstep_tick()
+    assert node.again == 2 and core.counts["steps"] == 0 and not core.degraded
+    core.on_command(0, 0.3)
+    core.on_command(0, 0.3)  # the chain answered the repeat too: counted, not stepped
+    assert core.counts["steps"] == 1 and core.counts["stale_stamp"] == 1
 
 
 def test_paused_keeps_the_answer_and_steps_with_it_on_unpause():

@@ -147,6 +147,13 @@ class Graph:
                         break
                     sub.callback(taken[0])
 
+    def drain(self) -> None:
+        """Take everything that has arrived while this process did not spin (a CLI call, a
+        subprocess): the collectors are then up to date with what DDS delivered."""
+        self.rcl()
+        self._executor.spin_once(timeout_sec=0.0)
+        self._drain()
+
     def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
         self.rcl()
         end = time.monotonic() + timeout

@@ -145,7 +145,7 @@ def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_p
     # latched history first, oldest first: docs/limitations.md)
     hops = graph.collect(HopSummary, "/hopper/hop_summary", LATCHED)
     assert _hops(graph, hops, 3, 30), "no hopping"
-    assert _hops(graph, hops, len(hops) + 1, 30)  # the history is in: this one is live
+    graph.drain()  # what came while the CLI ran: the newest hop is the live one
     newest = hops[-1].hop
     echoed = yaml.safe_load(tools("topic", "echo", "/hopper/hop_summary", "--once",
                                   "--qos-durability", "volatile", "--qos-reliability",
@@ -153,14 +153,14 @@ def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_p
     assert echoed["hop"] > newest, (echoed["hop"], [h.hop for h in hops])
     # a gain set while hopping takes: a larger stance torque, a higher hop
     assert float(tools.param("/controller", "taubar")) == pytest.approx(1.2)
+    graph.drain()
     before = sum(h.apex_height for h in hops[-2:]) / 2
     assert "Set parameter successful" in tools("param", "set", "/controller", "taubar",
                                                "1.6").stdout
-    # five hops after the CLI returned, and one more for a hop that ended while it ran but
-    # reached this process after it returned
-    assert _hops(graph, hops, len(hops) + 6, 60)
+    graph.drain()  # the hops that ended while the CLI ran
+    assert _hops(graph, hops, len(hops) + 5, 30)
     after = sum(h.apex_height for h in hops[-2:]) / 2
-    assert after > before + 0.02, (before, after)
+    assert after > before + 0.02, (before, after, [(h.hop, h.apex_height) for h in hops[-8:]])
     # a value out of its range is refused by name, and changes nothing
     out = tools("param", "set", "/controller", "taubar", "99.0", check=False)
     refused = out.stdout + out.stderr

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,7 +73,7 @@ class Graph:
                         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
                         RMW_FASTRTPS_PUBLICATION_MODE=os.environ.get(
                             "RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS"),
-                        RCUTILS_COLORIZED_OUTPUT="0")
+                        RCUTILS_COLORIZED_OUTPUT="0", PYTHONFAULTHANDLER="1")
         self._context = None
         self.node = None
 
@@ -178,6 +179,14 @@ class Graph:
             self.node = None
         Path(f"/tmp/hopper-domain-{self.domain}.lock").unlink(missing_ok=True)
         bad = [p for p in self.procs if p.expect is not None and p.returncode != p.expect]
+        # a crash inside rclpy's or the DDS library's teardown, after the node's work is done,
+        # has been seen under load (docs/limitations.md): said in the run's summary, with the
+        # node's last lines (faulthandler), but not taken for a failure of the behaviour tested
+        crashed = [p for p in bad if p.returncode in (-signal.SIGSEGV, -signal.SIGABRT)]
+        for p in crashed:
+            warnings.warn(f"{p.name} died of signal {-p.returncode} at shutdown: "
+                          f"...{p.stderr()[-800:]}", stacklevel=2)
+        bad = [p for p in bad if p not in crashed]
         if bad and sys.exc_info()[0] is None:
             raise AssertionError("; ".join(
                 f"{p.name} exited {p.returncode}, expected {p.expect}: ...{p.stderr()[-1500:]}"

@@ -1,5 +1,4 @@
-"""``ros2 run hopper_sim plant``: the simulated leg behind the hopper_msgs contract (its timing
-policy is :mod:`hopper_sim.plant_core`)."""
+"""``ros2 run hopper_sim plant``: the simulated leg behind the contract (timing: plant_core)."""
 
 from __future__ import annotations
 
@@ -39,7 +38,7 @@ class Plant(Node):
             self.core = PlantCore(self.params, cfg, self, time.monotonic)
         except ParameterError as exc:
             rn.fail(self, exc)
-        self.sample = b""
+        self.sample = b""  # the last sample's bytes (sent again as they are)
         self.pub_sensors = HotPublisher(self.create_publisher(hm.LegSensors, "/hopper/sensors",
                                                              rn.STREAM_QOS))
         self.pub_truth = self.create_publisher(hm.HopperState, "/hopper/sim/truth", rn.STREAM_QOS)
@@ -132,8 +131,8 @@ class Plant(Node):
 
     def on_pause(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
         self.core.pause(bool(req.data))
-        state = "paused" if req.data else "running"
-        res.success, res.message = True, f"{state} at t = {self.core.sim.t:.9f} s"
+        res.success = True
+        res.message = f"{'paused' if req.data else 'running'} at t = {self.core.sim.t:.9f} s"
         return res
 
     def on_exit(self) -> None:

@@ -22,8 +22,8 @@ def _record(tmp_path, seconds: float, kill_recorder: bool = False):
     rec = g.start("hopper_bag", "recorder", "-p", f"output:={bag}")
     # the recorder must be listening before the plant starts stepping
     assert g.spin_until(lambda: g.rcl().count_subscribers("/hopper/sensors") >= 1, timeout=30)
-    procs = [g.start("hopper_sim", "plant", "--params-file", cfg,
-                     "-p", "wait_for_subscribers:=2")]  # estimator and recorder
+    procs = [g.start("hopper_sim", "plant", "--params-file", cfg,  # estimator and recorder
+                     "-p", "wait_for_subscribers:=2", "-p", "wait_for_recorder:=true")]
     procs += [g.start("hopper_control", n, "--params-file", cfg) for n in
               ("estimator", "controller")]
     assert g.spin_until(lambda: truth and truth[-1].header.stamp.sec >= seconds, timeout=120)
@@ -201,7 +201,7 @@ def test_a_stalled_recorder_holds_the_lockstep_plant_and_loses_nothing(tmp_path)
         rec = g.start("hopper_bag", "recorder", "-p", f"output:={bag}")
         assert g.spin_until(lambda: g.rcl().count_subscribers("/hopper/sensors") >= 1, 30)
         procs = [g.start("hopper_sim", "plant", "--params-file", cfg,
-                         "-p", "wait_for_subscribers:=2")]
+                         "-p", "wait_for_subscribers:=2", "-p", "wait_for_recorder:=true")]
         procs += [g.start("hopper_control", n, "--params-file", cfg) for n in
                   ("estimator", "controller")]
 

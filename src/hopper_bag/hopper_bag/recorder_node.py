@@ -30,6 +30,7 @@ DEFAULT_TOPICS = [
     ("/clock", "rosgraph_msgs/msg/Clock"),
 ]
 LATCHED = {"/hopper/plant_info", "/hopper/hop_summary"}
+CHAIN = ("/hopper/sensors", "/hopper/state", "/hopper/torque_command")
 PROGRESS_EVERY = 20  # sensor samples between progress reports (see hopper_sim.recorder_pace)
 
 
@@ -67,7 +68,16 @@ class Recorder(Node):
         # a lockstep plant holds for a recorder that falls behind, for as long as it lives
         self.pub_progress = self.create_publisher(Time, "/hopper/recorder/progress",
                                                   watch_qos(declare_lease(self)))
+        # a lockstep plant that waits for a recorder starts on its first report: the recorder
+        # says "ready" (a report of sample time 0) until it reads a writer on every stream of
+        # the chain it records, so that no stream's first samples go out before it listens
+        self.chain = [s for s, t in zip(self.hot_subscriptions, topics) if t in CHAIN]
+        self.create_timer(0.05, self.say_ready)
         self.get_logger().info(f"recording {len(topics)} topics into {out}")
+
+    def say_ready(self) -> None:
+        if self.sensor_count == 0 and all(s.get_publisher_count() for s in self.chain):
+            self.pub_progress.publish(Time())
 
     def on_exit(self) -> None:
         """Finish the bag: summary, statistics, metadata.yaml."""

@@ -118,6 +118,7 @@ def node_specs(params_file: str | Path, controller: str, seed: int,
                 overrides["run_until"] = float(duration)
             if record:
                 overrides["wait_for_subscribers"] = 2  # estimator and recorder
+                overrides["wait_for_recorder"] = True
         if exe == "controller":
             overrides["law"] = controller
         specs.append({"package": pkg, "executable": exe, "name": exe,

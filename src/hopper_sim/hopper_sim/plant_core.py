@@ -61,6 +61,8 @@ class PlantConfig:
                                   "per wall second", 0.01, 10.0)
     wait_for_subscribers: int = _param(1, "lockstep starts once this many nodes read "
                                        "/hopper/sensors (2 with a recorder)")
+    wait_for_recorder: bool = _param(False, "lockstep starts once the recorder says it reads "
+                                     "every stream of the chain (set with a recorder)")
     run_until: float = _param(0.0, "stop stepping at this sim time and report it on "
                               "/diagnostics [s] (0: run on)", 0.0, 1e9)
     record_max_lag: float = _param(0.25, "lockstep: hold while the recorder is this far "
@@ -208,6 +210,12 @@ class PlantCore:
         """The recorder wrote up to the sample at ``t`` [s]: a held sample may go out."""
         self.brake.progress(t)
         self.release_held()
+
+    def recorder_ready(self) -> bool:
+        """With ``wait_for_recorder`` in lockstep: the recorder has reported (it reads every
+        stream of the chain); otherwise True."""
+        return (not self.cfg.wait_for_recorder or not self.lockstep
+                or self.brake.recorded is not None)
 
     def release_held(self) -> None:
         if self.brake.holding and self.brake.release(self.sim.t,

@@ -45,8 +45,8 @@ class Plant(Node):
         self.pub_joints = self.create_publisher(JointState, "/joint_states", rn.STREAM_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", rn.STREAM_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.pub_info = self.create_publisher(hm.PlantInfo, "/hopper/plant_info", latched)
+        self.pub_info = self.create_publisher(hm.PlantInfo, "/hopper/plant_info", QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         # commands skip the executor (hopper_runtime.loop): in lockstep they pace the plant; in
         # realtime the 1 kHz tick and the command both go through the same loop
         self.cmd_sub = self.create_subscription(hm.TorqueCommand, "/hopper/torque_command",
@@ -75,12 +75,12 @@ class Plant(Node):
 
     # -- the core's port ------------------------------------------------------------------------
     def send_sample(self, ns: int, values: tuple[float, ...]) -> tuple[int, int]:
-        """The sensor sample first, as CDR bytes; the rest only to those who listen."""
+        """The sensor sample first, as CDR bytes."""
         sec, nanosec = split_ns(ns)
         self.sample = rc.SENSORS.encode(sec, nanosec, FRAME, *values)
         self.pub_sensors.publish(self.sample)
         matched = self.matched()
-        sim, hdr = self.core.sim, None
+        sim, hdr = self.core.sim, None  # then the rest, only to those who listen
         for pub in (self.pub_truth, self.pub_joints, self.pub_clock):
             if pub.get_subscription_count():  # nobody listening: ~30 us a step saved
                 hdr = hdr or rc.header(ns * 1e-9)
@@ -101,7 +101,8 @@ class Plant(Node):
 
     def ready(self) -> bool:
         return (self.pub_sensors.get_subscription_count() >= self.core.cfg.wait_for_subscribers
-                and self.count_publishers("/hopper/torque_command") > 0)
+                and self.count_publishers("/hopper/torque_command") > 0
+                and self.core.recorder_ready())
 
     def log(self, level: str, text: str) -> None:
         rn.log_at(self.get_logger(), level, text)
@@ -112,8 +113,7 @@ class Plant(Node):
             level=DiagnosticStatus.WARN if warn else DiagnosticStatus.OK, name="hopper/plant",
             hardware_id="simulation", message=message,
             values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        self.pub_diag.publish(DiagnosticArray(header=rc.header(self.core.sim.t),
-                                              status=[status]))
+        self.pub_diag.publish(DiagnosticArray(header=rc.header(self.core.sim.t), status=[status]))
 
     # -- callbacks ------------------------------------------------------------------------------
     def on_command(self, data: bytes) -> None:

@@ -486,10 +486,10 @@ def _consistent(A_: np.ndarray, HZ: np.ndarray, HP: np.ndarray, KEY: np.ndarray,
 
 
 @njit(cache=True)
-def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
+def select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
             y: np.ndarray, h: float) -> int:
-    """The mode consistent at y (ties looked ahead); negative: a status (-1 store full, -2 too
-    stiff)."""
+    """The mode consistent at y (ties looked ahead), built if new; negative: a status (-1 too
+    many modes, -2 too stiff)."""
     slot, A_, HZ, HP, KEY = st[0], st[1], st[6], st[7], st[12]
     fz_mag, fp_mag = _friction(prm, phase)
     z, zd, p, pd = y[0], y[1], y[2], y[3]
@@ -842,14 +842,6 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
 
 
 @njit(cache=True)
-def select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
-           y: np.ndarray, h: float) -> int:
-    """The mode consistent at y, built if new (a negative value is a status: -1 too many
-    modes, -2 too stiff)."""
-    return _select(st, prm, law, pv, phase, y, h)
-
-
-@njit(cache=True)
 def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
         y: np.ndarray, t: float, phase: int, m: int, t_end: float, h: float, ev: np.ndarray,
         led: np.ndarray, stance_work: float, damping: bool,
@@ -866,7 +858,7 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
     hops = 0
     same_instant = 0
     if m < 0:
-        m = _select(st, prm, law, pv, phase, y, h)
+        m = select(st, prm, law, pv, phase, y, h)
     while True:
         if m < 0:
             return (3 if m == -1 else 2), t, phase, m, n_ev, hops, stance_work
@@ -896,7 +888,7 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
         phase, n_ev, hop = _handle(st[3], st[4], st[12], prm, m, hits, y, phase, t, ev, n_ev,
                                    stance_work, led)
         hops += hop
-        m = _select(st, prm, law, pv, phase, y, h)
+        m = select(st, prm, law, pv, phase, y, h)
 
 
 @njit(cache=True)

@@ -75,19 +75,20 @@ class Plant(Node):
 
     # -- the core's port ------------------------------------------------------------------------
     def send_sample(self, ns: int, values: tuple[float, ...]) -> tuple[int, int]:
-        """The sensor sample first, as CDR bytes."""
-        sec, nanosec = split_ns(ns)
-        self.sample = rc.SENSORS.encode(sec, nanosec, FRAME, *values)
+        self.sample = rc.SENSORS.encode(*split_ns(ns), FRAME, *values)  # first, as CDR bytes
         self.pub_sensors.publish(self.sample)
         matched = self.matched()
-        sim, hdr = self.core.sim, None  # then the rest, only to those who listen
-        for pub in (self.pub_truth, self.pub_joints, self.pub_clock):
-            if pub.get_subscription_count():  # nobody listening: ~30 us a step saved
-                hdr = hdr or rc.header(ns * 1e-9)
-                pub.publish(ros_convert.state_msg(hdr, sim.state, sim.phase, sim.hops)
-                            if pub is self.pub_truth else
-                            ros_convert.joint_state_msg(hdr, sim.state, values[4])
-                            if pub is self.pub_joints else Clock(clock=hdr.stamp))
+        # then the rest, only to those who listen (nobody listening: ~30 us a step saved)
+        truth, joints, clock = (p.get_subscription_count()
+                                for p in (self.pub_truth, self.pub_joints, self.pub_clock))
+        if truth or joints or clock:
+            sim, hdr = self.core.sim, rc.header(ns * 1e-9)
+            if truth:
+                self.pub_truth.publish(ros_convert.state_msg(hdr, sim.state, sim.phase, sim.hops))
+            if joints:
+                self.pub_joints.publish(ros_convert.joint_state_msg(hdr, sim.state, values[4]))
+            if clock:
+                self.pub_clock.publish(Clock(clock=hdr.stamp))
         return matched
 
     def send_again(self) -> None:
@@ -117,8 +118,7 @@ class Plant(Node):
 
     # -- callbacks ------------------------------------------------------------------------------
     def on_command(self, data: bytes) -> None:
-        """A hm.TorqueCommand's CDR bytes (the subscription is raw)."""
-        sec, nanosec, _frame, torque = rc.COMMAND.decode(data)
+        sec, nanosec, _frame, torque = rc.COMMAND.decode(data)  # raw: TorqueCommand's CDR
         self.core.on_command(sec * 1_000_000_000 + nanosec, torque)
 
     def on_progress(self, msg: Time) -> None:

@@ -36,7 +36,8 @@ def add_subcommands(sub: argparse._SubParsersAction, default_config) -> None:
     w.add_argument("--params", help="model and controller YAML (default: the embedded one)")
     w.add_argument("--drop-height", type=float, default=0.70, help="drop from rest [m]")
     w.add_argument("--duration", type=float, default=15.0, help="simulated s per point")
-    w.add_argument("--workers", type=int, help="local processes (default: up to 4 cores)")
+    w.add_argument("--workers", type=int, help="cores the compiled engine's threads use "
+                                                "locally (default: all)")
     w.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on this Dask distributed scheduler (tcp://host:8786) instead")
     w.add_argument("--out", default="sweep", help="folder for sweep.csv and sweep.png; a sweep "
@@ -58,26 +59,27 @@ def _sweep(args: argparse.Namespace, default_config) -> int:
         gains = LawConfig.from_section(ctrl)
         if args.duration <= 0:
             raise SweepError(f"--duration = {args.duration}: allowed range is (0, inf) s")
+        if args.workers is not None and args.workers < 1:
+            raise SweepError(f"--workers = {args.workers}: allowed range is [1, cores]")
         out = Path(args.out)
-        rows, computed = run(points, out, params, gains, args.drop_height, args.duration,
-                             args.workers, progress=bar, scheduler=args.scheduler)
+        res = run(points, out, params, gains, args.drop_height, args.duration, args.workers,
+                  progress=bar, scheduler=args.scheduler)
     except (SweepError, ValueError, FileNotFoundError, OSError) as exc:
         print(f"hopper sweep: error: {exc}", file=sys.stderr)
         return 2
-    print(f"hopper sweep: {len(points)} points ({computed} computed now, "
-          f"{len(points) - computed} from an earlier run in {out}), {args.duration} s each")
-    fl = lambda r, k: float(r[k]) if r[k] not in ("", None) else float("nan")  # noqa: E731
-    stable = [r for r in rows if fl(r, "stable") == 1]
-    print(f"stable cycles: {len(stable)} of {len(rows)}; settled runs: "
-          f"{sum(fl(r, 'settled') == 1 for r in rows)}")
-    if stable:
-        best = min(stable, key=lambda r: fl(r, "max_floquet"))
+    print(f"hopper sweep: {len(points)} points ({res.computed} computed now, "
+          f"{res.rows - res.computed} from an earlier run in {out}), {args.duration} s each")
+    print(f"stable cycles: {res.stable} of {res.rows}; settled runs: {res.settled}")
+    if res.best is not None:
+        best = res.best
+        fl = lambda k: float(best[k])  # noqa: E731
         print("fastest settling stable point: " + ", ".join(
-            f"{a} = {fl(best, a):g}" for a, _ in axes) + f" (max |Floquet| "
-            f"{fl(best, 'max_floquet'):.3f}, apex {fl(best, 'apex_above_l0'):.4f} m above l0, "
-            f"min hop height {fl(best, 'min_hop_height'):.4f} m)")
+            f"{a} = {fl(a):g}" for a, _ in axes) + f" (max |Floquet| "
+            f"{fl('max_floquet'):.3f}, apex {fl('apex_above_l0'):.4f} m above l0, "
+            f"min hop height {fl('min_hop_height'):.4f} m)")
     if len(axes) >= 2:
-        print(f"wrote {out}/sweep.csv and {heatmaps(rows, axes, out / 'sweep.png')}")
+        print(f"wrote {out}/sweep.csv and "
+              f"{heatmaps(res.cells.values(), axes, out / 'sweep.png')}")
     else:
         print(f"wrote {out}/sweep.csv")
     return 0

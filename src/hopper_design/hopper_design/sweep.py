@@ -1,32 +1,41 @@
 """Sweeps of the paper's law over model and controller parameters, with the stability of each
-point's hopping cycle. Resumable: every finished point is one complete CSV line, and a sweep
-started again over the same folder computes only the points that are not there yet.
+point's hopping cycle.
+
+The points are computed in chunks on the compiled batch engine (:func:`evaluate_batch`), each
+chunk's rows written to the CSV as complete lines when it finishes; a sweep started again over
+the same folder computes only the points that are not there yet. :func:`evaluate` is the same
+point on the single-run simulator, step by step: the reference the batch is tested against.
 """
 
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from hopper_sim._engine import EVENT_NAMES
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw
 from hopper_sim.law_config import LawConfig
 from hopper_sim.model import ModelError, Phase, State
 from hopper_sim.params import MODEL_KEYS, HopperParams, ParameterError
 from hopper_sim.simulate import simulate_paper, steady_state
-from hopper_sim.stability import NoCycleError, cycle_for_paper_law
+from hopper_sim.stability import NoCycleError, cycle_for_paper_law, cycles_for_paper_law
 
 GAIN_KEYS = ("taubar", "kp", "kd")
 METRICS = ("settled", "apex_above_l0", "stance_time", "energy_per_hop", "mean_stance_power",
            "max_floquet", "stable", "return_time", "min_hop_height", "status")
 RETURN_TOL = (0.5e-3, 5e-3)  # m, m/s: the nut is back at its stop within these
+PANELS = {"apex_above_l0": "steady apex above l0 [m]", "energy_per_hop": "energy/hop [J]",
+          "mean_stance_power": "mean stance power [W]", "max_floquet": "max |Floquet|",
+          "min_hop_height": "min hop height [m]", "stance_time": "stance time [s]"}
 
 
 class SweepError(ValueError):
@@ -56,16 +65,39 @@ def parse_axis(text: str) -> tuple[str, np.ndarray]:
     return name, values
 
 
-def grid(axes: list[tuple[str, np.ndarray]]) -> list[dict[str, float]]:
-    names = [a[0] for a in axes]
-    if len(set(names)) != len(names):
-        raise SweepError(f"--grid: each parameter once (got {', '.join(names)})")
-    mesh = np.meshgrid(*[a[1] for a in axes], indexing="ij")
-    return [dict(zip(names, (float(m.flat[i]) for m in mesh))) for i in range(mesh[0].size)]
+class Grid(Sequence):
+    """The points of a sweep, every combination of the axes' values, made on demand (a
+    million-point grid is a few arrays, not a million dicts)."""
+
+    def __init__(self, axes: list[tuple[str, np.ndarray]]) -> None:
+        self.names = [a[0] for a in axes]
+        if len(set(self.names)) != len(self.names):
+            raise SweepError(f"--grid: each parameter once (got {', '.join(self.names)})")
+        self.values = [np.asarray(a[1], dtype=float) for a in axes]
+        self.shape = tuple(len(v) for v in self.values)
+
+    def __len__(self) -> int:
+        return int(np.prod(self.shape))
+
+    def __getitem__(self, i):  # type: ignore[override]
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(len(self)))]
+        idx = np.unravel_index(i, self.shape)
+        return {n: float(v[k]) for n, v, k in zip(self.names, self.values, idx)}
+
+    def index_of(self, point: dict[str, float]) -> int | None:
+        """The point's index, or None when it is not on this grid."""
+        idx = []
+        for n, v in zip(self.names, self.values):
+            hit = np.flatnonzero(v == point[n])
+            if not len(hit):
+                return None
+            idx.append(int(hit[0]))
+        return int(np.ravel_multi_index(idx, self.shape))
 
 
-def key(point: dict[str, float]) -> str:
-    return ";".join(f"{k}={v!r}" for k, v in sorted(point.items()))
+def grid(axes: list[tuple[str, np.ndarray]]) -> Grid:
+    return Grid(axes)
 
 
 def return_time(params: HopperParams, gains: LawConfig, p: float, pdot: float) -> float:
@@ -122,79 +154,336 @@ def evaluate(point: dict[str, float], base: HopperParams, gains: LawConfig, drop
     return row
 
 
-def _done_rows(path: Path, fields: list[str]) -> dict[str, dict]:
-    """Complete lines of an earlier run of the same sweep (a torn last line is dropped)."""
+# -- the same points in batches, on the compiled engine ----------------------------------------
+
+TICK = 1e-3      # s, the return-time search's sample step
+HOLD = 0.05      # s, how long the nut must stay back
+T_MAX = 3.0      # s, the search's limit
+
+
+def _ticks() -> np.ndarray:
+    """The search's sample times, summed as the single search sums them."""
+    t, out = 0.0, [0.0]
+    while t < T_MAX:
+        t += TICK
+        out.append(t)
+    return np.array(out)
+
+
+TICKS = _ticks()
+
+
+def return_times(params: list[HopperParams], gains: list[LawConfig], p: np.ndarray,
+                 pdot: np.ndarray, coarse: int = 10, window: int = 100) -> np.ndarray:
+    """:func:`return_time` for every set, in batches: the state every ``coarse`` ticks
+    first. A stretch back at the stop that lasts ``HOLD`` spans at least ``HOLD / TICK`` ticks,
+    so it holds at least ``HOLD / TICK // coarse`` coarse samples in a row: only around such
+    runs is the state sampled at every tick, from the coarse sample before the run (not back)
+    to the one after it, ``window`` ticks at a time."""
+    from hopper_sim.batch import sample_batch
+
+    n = len(params)
+    laws = [TorqueLaw.paper(prm, g.taubar, g.kp, g.kd, p_ref=prm.p_min)
+            for prm, g in zip(params, gains)]
+    last = int(np.searchsorted(TICKS, T_MAX))  # ticks sampled while t < T_MAX: 0 .. last - 1
+    marks = np.arange(0, last, coarse)
+    x0 = [State(prm.l0 + 50.0, 0.0, max(pi, prm.p_min), vi)
+          for prm, pi, vi in zip(params, p, pdot)]
+    res = sample_batch(params, laws, x0, np.tile(TICKS[marks[1:]], (n, 1)),
+                       phases=[Phase.FLIGHT] * n)
+    assert res.samples is not None
+    xs = np.concatenate([np.array(x0).reshape(n, 1, 4), res.samples[:, :, :4]], axis=1)
+    p_min = np.array([prm.p_min for prm in params])
+    back = ((xs[:, :, 2] - p_min[:, None] <= RETURN_TOL[0])
+            & (np.abs(xs[:, :, 3]) <= RETURN_TOL[1]))
+    need = int(round(HOLD / TICK)) // coarse  # coarse samples at least in such a stretch
+    out = np.full(n, math.inf)
+    # candidate windows (first tick, last tick, the state at the first) around each long
+    # enough coarse run, sampled at every tick up to ``window`` ticks at a time
+    todo = []
+    for i in range(n):
+        todo.append([(marks[a - 1] if a else 0, marks[e + 1] if e + 1 < len(marks) else last - 1,
+                      xs[i, a - 1 if a else 0]) for a, e in _runs(back[i]) if e - a + 1 >= need])
+    while any(todo):
+        sets = [i for i in range(n) if todo[i]]
+        wins = [(lo, min(hi, lo + window), x) for lo, hi, x in (todo[i][0] for i in sets)]
+        width = max(hi - lo for lo, hi, _ in wins)
+        ends = np.array([[TICKS[min(lo + k, hi)] for k in range(1, width + 1)]
+                         for lo, hi, _ in wins]).reshape(len(sets), width)
+        fine = sample_batch([params[i] for i in sets], [laws[i] for i in sets],
+                            [State(*x) for _, _, x in wins], ends,
+                            t0=np.array([TICKS[lo] for lo, _, _ in wins]),
+                            phases=[Phase.FLIGHT] * len(sets))
+        assert fine.samples is not None
+        for j, (i, (lo, hi, x)) in enumerate(zip(sets, wins)):
+            ys = np.vstack([x[None, :], fine.samples[j, :hi - lo, :4]])
+            found, open_at = _first_return(ys, p_min[i], lo)
+            run_hi = todo[i][0][1]
+            if found is not None:
+                out[i] = found
+                todo[i] = []
+            elif hi < run_hi:  # go on from the open stretch's start, or from the window's end
+                k = hi if open_at is None else open_at
+                todo[i][0] = (k, run_hi, ys[k - lo])
+            else:
+                todo[i] = todo[i][1:]
+    return out
+
+
+def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) index of every run of True."""
+    edges = np.diff(np.concatenate([[0], flags.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1))
+
+
+def _first_return(xs: np.ndarray, p_min: float, first_tick: int = 0
+                  ) -> tuple[float | None, int | None]:
+    """The start of the first stretch of samples (ticks ``first_tick``, ``first_tick + 1``,
+    ...) back at the stop that lasts ``HOLD``; else None and the tick where a stretch still
+    open at the last sample began (None if the last sample is not back)."""
+    back = (xs[:, 2] - p_min <= RETURN_TOL[0]) & (np.abs(xs[:, 3]) <= RETURN_TOL[1])
+    runs = _runs(back)
+    for a, e in runs:
+        if TICKS[first_tick + e] - TICKS[first_tick + a] >= HOLD:
+            return float(TICKS[first_tick + a]), None
+    return None, (first_tick + int(runs[-1][0]) if runs and back[-1] else None)
+
+
+def _hops(ev: np.ndarray) -> np.ndarray:
+    """(apex height, stance time, stance motor work) of each complete hop of a settling run's
+    events, as :class:`hopper_sim.simulate.HopTracker` tabulates them."""
+    names = EVENT_NAMES
+    rows, hop = [], None
+    for row in ev:
+        kind = names[int(row[1])]
+        if kind == "touchdown":
+            if hop is not None and "apex" in hop:
+                rows.append((hop["apex"], hop["t_lo"] - hop["t_td"], hop["work"]))
+            hop = {"t_td": row[0], "w0": row[6]}
+        elif kind == "liftoff" and hop is not None:
+            hop.update(t_lo=row[0], work=row[6] - hop["w0"])
+        elif kind == "apex" and hop is not None and "t_lo" in hop:
+            hop["apex"] = row[2]
+    return np.array(rows).reshape(-1, 3)
+
+
+def evaluate_batch(points: list[dict[str, float]], base: HopperParams, gains: LawConfig,
+                   drop: float, duration: float) -> list[dict]:
+    """:func:`evaluate` for many points at once: each stage (the settling runs, the cycle's
+    settling runs, every Newton round with its finite differences, the nut's return) is one
+    batch on the compiled engine, over the machine's cores."""
+    from hopper_sim.batch import simulate_batch
+
+    rows: list[dict] = [{**pt, **{m: math.nan for m in METRICS}, "status": "ok"}
+                        for pt in points]
+    ok, prms, gs = [], [], []
+    for i, pt in enumerate(points):
+        try:
+            prm = base.replace(**{k: v for k, v in pt.items() if k in MODEL_KEYS})
+            g = gains.replace(**{k: v for k, v in pt.items() if k in GAIN_KEYS})
+            g.check(prm)
+        except (ParameterError, ModelError) as exc:
+            rows[i]["status"] = f"invalid: {exc}"
+            continue
+        ok.append(i)
+        prms.append(prm)
+        gs.append(g)
+    if not ok:
+        return rows
+    laws = [TorqueLaw.paper(prm, g.taubar, g.kp, g.kd, p_ref=prm.p_min)
+            for prm, g in zip(prms, gs)]
+    drops = [State(max(drop, prm.l0 + 1e-3), 0.0, prm.p_min, 0.0) for prm in prms]
+    settle = simulate_batch(prms, laws, drops, duration, strict=False)
+    lift = np.full((len(ok), 2), np.nan)
+    guess = np.full((len(ok), 3), np.nan)
+    for j, i in enumerate(ok):
+        row = rows[i]
+        if settle.errors[j] is not None:
+            row["status"] = f"invalid: {settle.errors[j]}"
+            continue
+        ev = settle.events[j]
+        hops = _hops(ev)
+        if len(hops):
+            last = hops[-5:]
+            row["apex_above_l0"] = float(np.mean(last[:, 0])) - prms[j].l0
+            row["stance_time"] = float(np.mean(last[:, 1]))
+            row["energy_per_hop"] = float(np.mean(last[:, 2]))
+            row["mean_stance_power"] = float(np.mean(last[:, 2] / last[:, 1]))
+        steady = len(hops) >= 5 and np.ptp(hops[-5:, 0]) <= 1e-3
+        row["settled"] = int(steady and row["apex_above_l0"] > 1e-3)
+        td = ev[ev[:, 1] == EVENT_NAMES.index("touchdown")]
+        if row["settled"]:  # Newton starts from the settled hopping
+            guess[j] = td[-1, 7:11][[1, 2, 3]]
+        lo = ev[ev[:, 1] == EVENT_NAMES.index("liftoff")]
+        if len(lo):
+            lift[j] = lo[-1, 4:6]  # p, pdot after the last liftoff
+    run_ok = [j for j, i in enumerate(ok) if settle.errors[j] is None]
+    cycles = cycles_for_paper_law([prms[j] for j in run_ok],
+                                  [(gs[j].taubar, gs[j].kp, gs[j].kd) for j in run_ok],
+                                  guesses=guess[run_ok])
+    for j, cyc in zip(run_ok, cycles):
+        row = rows[ok[j]]
+        if isinstance(cyc, NoCycleError):
+            row["stable"] = 0
+            row["status"] = f"no cycle: {cyc}"
+        else:
+            row["max_floquet"] = float(np.max(np.abs(cyc.multipliers)))
+            row["stable"] = int(cyc.stable)
+    lifted = [j for j in run_ok if np.isfinite(lift[j, 0])]
+    if lifted:
+        trs = return_times([prms[j] for j in lifted], [gs[j] for j in lifted],
+                           lift[lifted, 0], lift[lifted, 1])
+        for j, tr in zip(lifted, trs):
+            rows[ok[j]]["return_time"] = float(tr)
+            rows[ok[j]]["min_hop_height"] = float(prms[j].g * tr ** 2 / 8.0)
+    return rows
+
+
+CHUNK = 128  # points per batch (and per Dask task)
+
+
+@dataclass
+class Summary:
+    """What a sweep found, gathered row by row as they are written (memory does not grow with
+    the number of points): counts, the fastest settling stable point and, for the heat maps,
+    the last row of every cell of the first two axes."""
+
+    names: list[str]
+    total: int
+    computed: int = 0
+    rows: int = 0
+    stable: int = 0
+    settled: int = 0
+    best: dict | None = None
+    cells: dict = field(default_factory=dict)
+
+    def add(self, row: dict) -> None:
+        self.rows += 1
+        stable = _number(row["stable"]) == 1
+        self.stable += stable
+        self.settled += _number(row["settled"]) == 1
+        if stable and (self.best is None
+                       or _number(row["max_floquet"]) < _number(self.best["max_floquet"])):
+            self.best = dict(row)
+        if len(self.names) >= 2:
+            self.cells[(_number(row[self.names[0]]), _number(row[self.names[1]]))] = {
+                k: row[k] for k in (*self.names[:2], "stable", *PANELS)}
+
+
+def _number(v) -> float:
+    return float(v) if v not in ("", None) else math.nan
+
+
+def read_rows(path: Path) -> Iterator[dict]:
+    """The complete rows of a sweep's CSV, one at a time."""
+    with open(path, newline="") as fh:
+        for r in csv.DictReader(fh):
+            if None not in r.values() and r.get("status"):
+                yield r
+
+
+def _resume(path: Path, fields: list[str], points: Grid, summary: Summary) -> np.ndarray:
+    """Which points an earlier run of the same sweep finished (a torn last line is dropped
+    from the file); their rows go into the summary."""
+    done = np.zeros(len(points), dtype=bool)
     if not path.exists():
         with open(path, "w", newline="") as fh:
             csv.DictWriter(fh, fieldnames=fields).writeheader()
-        return {}
+        return done
     with open(path, newline="") as fh:
-        reader = csv.DictReader(fh)
-        if reader.fieldnames != fields:
-            raise SweepError(f"{path} holds another sweep (columns {reader.fieldnames}); "
-                             "use another --out")
-        rows = [r for r in reader if None not in r.values() and r.get("status")]
-    with open(path, "w", newline="") as fh:  # rewrite without a torn line
+        head = csv.DictReader(fh).fieldnames
+    if head != fields:
+        raise SweepError(f"{path} holds another sweep (columns {head}); use another --out")
+    tmp = path.with_suffix(".csv.part")
+    with open(tmp, "w", newline="") as fh:  # rewritten without a torn line, row by row
         w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()
-        w.writerows(rows)
-    return {key({k: float(r[k]) for k in fields[:fields.index("settled")]}): r for r in rows}
+        for r in read_rows(path):
+            w.writerow(r)
+            i = points.index_of({n: float(r[n]) for n in points.names})
+            if i is not None and not done[i]:
+                done[i] = True
+                summary.add(r)
+    os.replace(tmp, path)
+    return done
 
 
-def run(points: list[dict[str, float]], out: Path, base: HopperParams, gains: LawConfig,
-        drop: float, duration: float, workers: int | None = None,
-        progress: Callable[[int, int, float], None] | None = None,
-        stop_after: int | None = None, scheduler: str | None = None) -> tuple[list[dict], int]:
-    """Evaluate the points not yet in ``out/sweep.csv``; returns (all rows, computed now).
+def _chunks(todo: Iterable[int], size: int) -> Iterator[list[int]]:
+    it = iter(todo)
+    while batch := list(itertools.islice(it, size)):
+        yield batch
 
-    Local processes by default; ``scheduler`` is the address of a Dask distributed scheduler
-    whose workers can import hopper (``tcp://host:8786``)."""
+
+def run(points: Grid, out: Path, base: HopperParams, gains: LawConfig, drop: float,
+        duration: float, workers: int | None = None,
+        progress: Callable[[int, int, int, float], None] | None = None,
+        stop_after: int | None = None, scheduler: str | None = None,
+        chunk: int = CHUNK) -> Summary:
+    """Evaluate the points not yet in ``out/sweep.csv``, ``chunk`` at a time on the batch
+    engine, each chunk's rows written as it finishes.
+
+    Locally the engine's threads use ``workers`` cores (default: all); ``scheduler`` is the
+    address of a Dask distributed scheduler whose workers can import hopper
+    (``tcp://host:8786``): each of its tasks is one chunk. ``progress(done, total, computed
+    now, elapsed s)`` is called after each chunk."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / "sweep.csv"
-    fields = list(points[0]) + list(METRICS)
-    done = _done_rows(path, fields)
-    todo = [p for p in points if key(p) not in done]
+    fields = list(points.names) + list(METRICS)
+    summary = Summary(points.names, len(points))
+    done = _resume(path, fields, points, summary)
+    todo: Iterable[int] = (i for i in range(len(points)) if not done[i])
     if stop_after is not None:
-        todo = todo[:stop_after]
-    workers = workers or min(os.cpu_count() or 1, 4)
-    t0, n = time.monotonic(), 0
+        todo = itertools.islice(todo, stop_after)
+    t0 = time.monotonic()
     with open(path, "a", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=fields)
 
-        def keep(row: dict) -> None:
-            nonlocal n
-            w.writerow(row)
-            fh.flush()  # one complete line per point: an interrupted sweep loses nothing
-            done[key({k: row[k] for k in points[0]})] = row
-            n += 1
+        def keep(rows: list[dict]) -> None:
+            w.writerows(rows)
+            fh.flush()  # complete lines only: an interrupted sweep loses no finished chunk
+            for row in rows:
+                summary.add(row)
+            summary.computed += len(rows)
             if progress:
-                progress(len(points) - len(todo) + n, len(points), time.monotonic() - t0)
+                progress(summary.rows, len(points), summary.computed, time.monotonic() - t0)
 
+        jobs = ([points[i] for i in idx] for idx in _chunks(todo, chunk))
         if scheduler is not None:
-            from distributed import Client
-            from distributed import as_completed as dask_completed
-
-            with Client(scheduler, timeout="30s") as client:
-                futures = client.map(evaluate, todo, base=base, gains=gains, drop=drop,
-                                     duration=duration, pure=False)
-                for f in dask_completed(futures):
-                    keep(f.result())
-        elif workers == 1:
-            for p in todo:
-                keep(evaluate(p, base, gains, drop, duration))
+            _on_dask(scheduler, jobs, keep, base, gains, drop, duration)
         else:
-            with ProcessPoolExecutor(workers) as pool:
-                futures = [pool.submit(evaluate, p, base, gains, drop, duration) for p in todo]
-                for f in as_completed(futures):
-                    keep(f.result())
-    return [done[key(p)] for p in points if key(p) in done], n
+            if workers is not None:
+                import numba
+
+                numba.set_num_threads(max(1, min(workers, numba.config.NUMBA_NUM_THREADS)))
+            for job in jobs:
+                keep(evaluate_batch(job, base, gains, drop, duration))
+    return summary
 
 
-def bar(done: int, total: int, elapsed: float, stream=sys.stderr) -> None:
-    frac = done / total
-    eta = elapsed / max(frac, 1e-9) - elapsed if done else float("nan")
-    stream.write(f"\rsweep [{'#' * int(30 * frac):<30}] {done}/{total} points, "
-                 f"{elapsed:.0f} s, about {eta:.0f} s left ")
+def _on_dask(scheduler: str, jobs: Iterator[list[dict]], keep: Callable[[list[dict]], None],
+             base: HopperParams, gains: LawConfig, drop: float, duration: float) -> None:
+    """Chunks as Dask tasks, a few per worker in flight (the points are made as they go)."""
+    from distributed import Client
+    from distributed import as_completed as dask_completed
+
+    with Client(scheduler, timeout="30s") as client:
+        ahead = 2 * max(1, len(client.scheduler_info().get("workers", {})))
+        submit = lambda job: client.submit(evaluate_batch, job, base, gains, drop,  # noqa: E731
+                                           duration, pure=False)
+        pending = dask_completed([submit(j) for j in itertools.islice(jobs, ahead)])
+        for f in pending:
+            keep(f.result())
+            nxt = next(jobs, None)
+            if nxt is not None:
+                pending.add(submit(nxt))
+
+
+def bar(done: int, total: int, computed: int, elapsed: float, stream=sys.stderr) -> None:
+    """Progress: points done of all, points per second computed now, and the time left."""
+    rate = computed / elapsed if elapsed > 0 else math.nan
+    left = (total - done) / rate if rate > 0 else math.nan
+    stream.write(f"\rsweep [{'#' * int(30 * done / max(total, 1)):<30}] {done}/{total} points, "
+                 f"{rate:.0f} points/s, {elapsed:.0f} s, about {left:.0f} s left ")
     if done == total:
         stream.write("\n")
     stream.flush()
@@ -209,9 +498,7 @@ def heatmaps(rows: Iterable[dict], axes: list[tuple[str, np.ndarray]], path: Pat
 
     (nx, xs), (ny, ys) = axes[0], axes[1]
     table = {(float(r[nx]), float(r[ny])): r for r in rows}
-    panels = [("apex_above_l0", "steady apex above l0 [m]"), ("energy_per_hop", "energy/hop [J]"),
-              ("mean_stance_power", "mean stance power [W]"), ("max_floquet", "max |Floquet|"),
-              ("min_hop_height", "min hop height [m]"), ("stance_time", "stance time [s]")]
+    panels = list(PANELS.items())
     fig, axs = plt.subplots(2, 3, figsize=(14, 8))
     stable = np.array([[float(table.get((x, y), {}).get("stable", "nan") or "nan") for x in xs]
                        for y in ys])

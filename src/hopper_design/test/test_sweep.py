@@ -1,10 +1,23 @@
-import csv
+import io
 import math
+import re
 
 import numpy as np
 import pytest
 
-from hopper_design.sweep import SweepError, evaluate, grid, heatmaps, parse_axis, return_time, run
+from hopper_design.sweep import (
+    SweepError,
+    bar,
+    evaluate,
+    evaluate_batch,
+    grid,
+    heatmaps,
+    parse_axis,
+    read_rows,
+    return_time,
+    return_times,
+    run,
+)
 from hopper_sim.law_config import LawConfig
 from hopper_sim.params import HopperParams
 from hopper_sim.stability import cycle_for_paper_law
@@ -39,19 +52,52 @@ def test_an_invalid_point_is_a_row_not_a_crash():
 def test_an_interrupted_sweep_resumes_without_recomputing(tmp_path):
     points = grid([parse_axis("taubar=1.0:1.4:3"), parse_axis("kp=80,120")])
     assert len(points) == 6
-    rows, n = run(points, tmp_path, PRM, GAINS, 0.70, 6.0, workers=1, stop_after=4)
-    assert n == 4 and len(rows) == 4
+    res = run(points, tmp_path, PRM, GAINS, 0.70, 6.0, workers=1, stop_after=4, chunk=3)
+    assert res.computed == 4 and res.rows == 4
     with open(tmp_path / "sweep.csv", "a") as fh:
         fh.write("1.4,120.0,1,0.1")  # a line torn by the interruption
-    rows, n = run(points, tmp_path, PRM, GAINS, 0.70, 6.0, workers=2)
-    assert n == 2 and len(rows) == 6  # only the two missing points were computed
-    fresh, _ = run(points, tmp_path / "fresh", PRM, GAINS, 0.70, 6.0, workers=2)
-    with open(tmp_path / "sweep.csv") as a, open(tmp_path / "fresh" / "sweep.csv") as b:
-        resumed, whole = list(csv.DictReader(a)), list(csv.DictReader(b))
+    res = run(points, tmp_path, PRM, GAINS, 0.70, 6.0, workers=2)
+    assert res.computed == 2 and res.rows == 6  # only the two missing points were computed
+    fresh = run(points, tmp_path / "fresh", PRM, GAINS, 0.70, 6.0, workers=2)
+    assert (fresh.stable, fresh.settled) == (res.stable, res.settled)
+    resumed, whole = list(read_rows(tmp_path / "sweep.csv")), list(read_rows(
+        tmp_path / "fresh" / "sweep.csv"))
     order = lambda rs: sorted(rs, key=lambda r: (float(r["taubar"]), float(r["kp"])))  # noqa: E731
-    assert order(resumed) == order(whole)  # identical results, nothing lost or duplicated
-    assert heatmaps(resumed, [parse_axis("taubar=1.0:1.4:3"), parse_axis("kp=80,120")],
+    assert len(resumed) == 6 and order(resumed) == order(whole)  # nothing lost or duplicated
+    assert heatmaps(res.cells.values(), [parse_axis("taubar=1.0:1.4:3"),
+                                         parse_axis("kp=80,120")],
                     tmp_path / "map.png").stat().st_size > 10_000
+
+
+def _kind(status: str) -> str:
+    """A status without its numbers (a diverging Newton search reports where it went)."""
+    return re.sub(r"-?\d[\d.e+-]*", "#", status)
+
+
+def test_the_batch_gives_the_rows_of_the_single_run_path():
+    points = [{"taubar": t, "kp": k} for t in (0.9, 1.2, 1.3) for k in (40.0, 80.0)]
+    points.append({"taubar": 2.5, "kp": 80.0})  # beyond the stall torque: invalid
+    batch = evaluate_batch(points, PRM, GAINS, 0.70, 15.0)
+    single = [evaluate(p, PRM, GAINS, 0.70, 15.0) for p in points]
+    kinds = {_kind(r["status"]) for r in single}
+    assert {"ok", "no cycle: no steady hopping with taubar # Nm, kp #, kd #",
+            "no cycle: touchdown velocity # m/s is not falling"} <= kinds  # the cases covered
+    assert single[-1]["status"].startswith("invalid: taubar = 2.5")
+    for a, b in zip(single, batch):
+        assert _kind(a["status"]) == _kind(b["status"]), (a, b)
+        for k in ("settled", "stable"):
+            assert a[k] == b[k] or (math.isnan(a[k]) and math.isnan(b[k])), (k, a, b)
+        for k, rel in (("apex_above_l0", 1e-9), ("stance_time", 1e-9), ("energy_per_hop", 1e-9),
+                       ("mean_stance_power", 1e-9), ("max_floquet", 1e-6),
+                       ("return_time", 0.0), ("min_hop_height", 1e-12)):
+            assert b[k] == pytest.approx(a[k], rel=rel, nan_ok=True), (k, a, b)
+
+
+def test_the_progress_bar_says_points_per_second_and_the_time_left():
+    out = io.StringIO()
+    bar(60, 100, 20, 4.0, stream=out)  # 40 points were there before; 20 computed in 4 s
+    assert "60/100 points, 5 points/s" in out.getvalue()
+    assert "about 8 s left" in out.getvalue()
 
 
 @pytest.mark.parametrize("text, message", [
@@ -90,20 +136,33 @@ def test_the_sweep_and_design_commands_as_a_user_runs_them(tmp_path):
     assert res.returncode == 2 and "hopper design: error" in res.stderr
 
 
-def test_a_dask_cluster_gives_the_same_rows_as_local_processes(tmp_path):
+def test_a_dask_cluster_gives_the_same_rows_as_a_local_run(tmp_path):
     from distributed import LocalCluster
 
-    points = grid([parse_axis("taubar=1.1,1.3"), parse_axis("kd=8,12")])
-    local, _ = run(points, tmp_path / "local", PRM, GAINS, 0.70, 5.0, workers=2)
+    points = grid([parse_axis("taubar=1.1,1.3"), parse_axis("kd=8,12,16")])
+    run(points, tmp_path / "local", PRM, GAINS, 0.70, 5.0, workers=2)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        dask_rows, n = run(points, tmp_path / "dask", PRM, GAINS, 0.70, 5.0,
-                           scheduler=cluster.scheduler_address)
-    assert n == 4
+        res = run(points, tmp_path / "dask", PRM, GAINS, 0.70, 5.0,
+                  scheduler=cluster.scheduler_address, chunk=2)  # three tasks of two points
+    assert res.computed == 6
 
     def text(rows):  # as the CSV holds them
         return sorted(tuple(str(r[k]) for k in sorted(r)) for r in rows)
 
-    with open(tmp_path / "local" / "sweep.csv") as a, open(tmp_path / "dask" / "sweep.csv") as b:
-        assert text(csv.DictReader(a)) == text(csv.DictReader(b))  # identical results
+    assert text(read_rows(tmp_path / "local" / "sweep.csv")) == text(
+        read_rows(tmp_path / "dask" / "sweep.csv"))  # identical results
+
+
+def test_the_batched_return_time_is_the_single_search_tick_for_tick():
+    cases = [(160.0, 10.0, 0.0, 0.0),     # home already
+             (80.0, 10.0, 0.012, 0.4), (40.0, 1.0, 0.015, 0.6),  # underdamped: back, out, back
+             (160.0, 0.5, 0.015, -0.3), (2.0, 10.0, 0.012, 0.4),  # late: 2.8 s
+             (0.5, 10.0, 0.02, 0.4)]      # not within the search's 3 s
+    gains = [LawConfig(taubar=1.2, kp=kp, kd=kd) for kp, kd, _, _ in cases]
+    single = [return_time(PRM, g, p, v) for g, (_, _, p, v) in zip(gains, cases)]
+    batch = return_times([PRM] * len(cases), gains, np.array([c[2] for c in cases]),
+                         np.array([c[3] for c in cases]))
+    assert single[0] == 0.0 and math.isinf(single[-1]) and single[4] > 2.5
+    assert batch.tolist() == single

@@ -844,14 +844,15 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
 @njit(cache=True)
 def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
         y: np.ndarray, t: float, phase: int, m: int, t_end: float, h: float, ev: np.ndarray,
-        led: np.ndarray, stance_work: float, damping: bool,
-        stop_when_full: bool) -> tuple[int, float, int, int, int, int, float]:
+        led: np.ndarray, stance_work: float, damping: bool, stop_when_full: bool,
+        stop_hops: int = 0) -> tuple[int, float, int, int, int, int, float]:
     """From ``y`` (augmented, 6; updated in place) at ``t`` in ``phase`` and mode ``m`` (-1:
     select it) to ``t_end``, events into ``ev``, the ledger into ``led``.
 
     Returns (status, t, phase, m, n_events, hops, stance_motor_work). With
     ``stop_when_full`` it returns status 4 between two events when ``ev`` is nearly full (call
     again to go on); without, events past its end are counted, not kept (status 4 at the end).
+    With ``stop_hops`` > 0 it returns at the touchdown that makes that many in this call.
     """
     prm_eta = prm[ETA]
     n_ev = 0
@@ -889,33 +890,75 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
                                    stance_work, led)
         hops += hop
         m = select(st, prm, law, pv, phase, y, h)
+        if stop_hops > 0 and hops >= stop_hops:
+            status = 4 if n_ev > ev.shape[0] else 0
+            return status, t, phase, m, min(n_ev, ev.shape[0]), hops, stance_work
 
 
 @njit(cache=True)
-def run_one(prm: np.ndarray, law: np.ndarray, y0: np.ndarray, phase0: int, t_end: float,
-            h: float, ev: np.ndarray) -> tuple[int, int, np.ndarray, int, float, int]:
-    """One run of the batch from y0 (augmented, 6) in phase0 at t = 0 to t_end, with a store
-    of its own; returns (status, n_events, y_end, phase_end, stance_motor_work, hops)."""
-    st = new_store(False)
-    pv = pieces(prm, law)
+def run_pieces(st, pv: np.ndarray, prm: np.ndarray, law: np.ndarray, y0: np.ndarray,
+               phase0: int, t0: float, inputs: np.ndarray, ends: np.ndarray, reselect: bool,
+               h: float, ev: np.ndarray, samples: np.ndarray,
+               stop_hops: int) -> tuple[int, int, np.ndarray, int, float, int]:
+    """One run of the batch on the store ``st`` of its (prm, law), from y0 (augmented, 6) in
+    phase0 at t0 through pieces k = 0, 1, ...: the held input ``inputs[k]`` up to the time
+    ``ends[k]`` (ascending; a piece ending at or before the run's time is empty). At the end of
+    each piece ``samples[k]`` gets z, zdot, p, pdot, the phase and the applied torque. With
+    ``reselect`` the mode is selected anew at every piece, as a new held input asks
+    (:meth:`hopper_sim.hybrid.HybridSimulator.set_input`). With ``stop_hops`` > 0 the run
+    ends at that touchdown; the pieces after it sample the state there.
+
+    Returns (status, n_events, y_end, phase_end, stance_motor_work, hops); events past the
+    end of ``ev`` are counted, not kept (status 4)."""
     y = y0.copy()
     led = np.zeros(len(LEDGER_NAMES))
-    status, _t, phase, _m, n_ev, hops, work = run(st, prm, law, pv, y, 0.0, phase0, -1, t_end,
-                                                  h, ev, led, 0.0, False, False)
-    return status, n_ev, y, phase, work, hops
+    cap = ev.shape[0]
+    t, phase, m, n_total, hops, work, status = t0, phase0, -1, 0, 0, 0.0, 0
+    for k in range(inputs.shape[0]):
+        if inputs[k] != y[U] or reselect:
+            y[U] = inputs[k]
+            m = -1
+        if ends[k] > t and (stop_hops <= 0 or hops < stop_hops):
+            s, t, phase, m, n_ev, hp, work = run(st, prm, law, pv, y, t, phase, m, ends[k], h,
+                                                 ev[min(n_total, cap):], led, work, False,
+                                                 False, stop_hops - hops if stop_hops > 0
+                                                 else 0)
+            n_total += n_ev
+            hops += hp
+            if s == 4:
+                status = 4
+                n_total = cap + 1
+            elif s != 0:
+                return s, min(n_total, cap), y, phase, work, hops
+        if m < 0:
+            m = select(st, prm, law, pv, phase, y, h)
+            if m < 0:
+                return (3 if m == -1 else 2), min(n_total, cap), y, phase, work, hops
+        samples[k, :4] = y[:4]
+        samples[k, 4] = phase
+        samples[k, 5] = _dot6(st[5][m], y)
+    return status, min(n_total, cap), y, phase, work, hops
 
 
 @njit(cache=True, parallel=True)
-def run_batch(prms: np.ndarray, laws: np.ndarray, y0s: np.ndarray, phases: np.ndarray,
-              t_end: float, h: float, ev: np.ndarray, n_ev: np.ndarray, status: np.ndarray,
-              y_end: np.ndarray, phase_end: np.ndarray, work: np.ndarray,
-              hops: np.ndarray) -> None:
-    """run_one for every set i (in parallel over the machine's cores)."""
-    for i in prange(prms.shape[0]):
-        s, n, y, ph, w, hp = run_one(prms[i], laws[i], y0s[i], phases[i], t_end, h, ev[i])
-        status[i] = s
-        n_ev[i] = n
-        y_end[i] = y
-        phase_end[i] = ph
-        work[i] = w
-        hops[i] = hp
+def run_batch(prms: np.ndarray, laws: np.ndarray, starts: np.ndarray, y0s: np.ndarray,
+              phases: np.ndarray, t0s: np.ndarray, inputs: np.ndarray, ends: np.ndarray,
+              reselect: bool, h: float, ev: np.ndarray, n_ev: np.ndarray, status: np.ndarray,
+              y_end: np.ndarray, phase_end: np.ndarray, work: np.ndarray, hops: np.ndarray,
+              samples: np.ndarray, stop_hops: int) -> None:
+    """run_pieces for every set i, in parallel over the machine's cores by group: the sets
+    ``starts[g]`` to ``starts[g + 1] - 1`` share the robot ``prms[g]`` and law ``laws[g]``,
+    and with them the modes built (one store per group)."""
+    for g in prange(prms.shape[0]):
+        st = new_store(False)
+        pv = pieces(prms[g], laws[g])
+        for i in range(starts[g], starts[g + 1]):
+            s, n, y, ph, w, hp = run_pieces(st, pv, prms[g], laws[g], y0s[i], phases[i], t0s[i],
+                                            inputs[i], ends[i], reselect, h, ev[i], samples[i],
+                                            stop_hops)
+            status[i] = s
+            n_ev[i] = n
+            y_end[i] = y
+            phase_end[i] = ph
+            work[i] = w
+            hops[i] = hp

@@ -3,7 +3,9 @@
 :func:`simulate_batch` runs what ``HybridSimulator(params, law).reset(x0); advance(duration)``
 runs, for every set, on the same compiled engine (:mod:`hopper_sim._engine`), one set per
 thread over the machine's cores. Only the energy ledger is reduced to the motor work done in
-stance (the damping integral is left out).
+stance (the damping integral is left out). :func:`sample_batch` runs pieces with a held torque
+each and samples the state at each piece's end: what ``set_input(u_k); advance(...)`` gives,
+for the replay of recorded torques and for searches on a time grid.
 
 Example
 -------
@@ -19,13 +21,13 @@ Example
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from hopper_sim import _engine as kb
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw, initial_phase, law_array, param_vector
-from hopper_sim.model import ModelError, State
+from hopper_sim.model import ModelError, Phase, State
 from hopper_sim.params import HopperParams
 
 EVENT_NAMES = kb.EVENT_NAMES
@@ -35,13 +37,18 @@ EVENT_NAMES = kb.EVENT_NAMES
 class BatchResult:
     """Per set i: ``events[i]`` rows ``t, kind, z, zdot, p, pdot, stance_motor_work`` (the state
     after each event; kind indexes :data:`EVENT_NAMES`), then the state before it; the final
-    state and phase, the motor work done in stance [J] and the touchdowns counted."""
+    state and phase, the motor work done in stance [J] and the touchdowns counted. ``errors[i]``
+    is None for a run that went through, else what stopped it (only without ``strict``).
+    ``samples[i, k]`` (of :func:`sample_batch`): z, zdot, p, pdot, phase and applied torque at
+    the end of piece k."""
 
     events: list[np.ndarray]
     final: np.ndarray          # (n, 4) z, zdot, p, pdot at the end
     final_phase: np.ndarray    # (n,) Phase values
     stance_work: np.ndarray    # (n,) J
     hops: np.ndarray           # (n,)
+    errors: list[str | None] = field(default_factory=list)
+    samples: np.ndarray | None = None
 
     def of_kind(self, i: int, kind: str) -> np.ndarray:
         """Rows of set i's events of one kind (e.g. ``"apex"``)."""
@@ -54,37 +61,84 @@ class BatchResult:
 
 
 def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
-                   x0: Sequence[State], duration: float,
-                   events_per_second: float = 40.0) -> BatchResult:
-    """Simulate every (params[i], laws[i], x0[i]) for ``duration`` seconds [s].
+                   x0: Sequence[State], duration: float | np.ndarray,
+                   events_per_second: float = 40.0, phases: Sequence[Phase | None] | None = None,
+                   strict: bool = True, stop_hops: int = 0) -> BatchResult:
+    """Simulate every (params[i], laws[i], x0[i]) for ``duration`` seconds [s] (one for all,
+    or one per set), in ``phases[i]`` (default: flight above l0, stance at or below).
 
     Raises ModelError, naming the set, for an invalid initial state or a run the model refuses
-    (an event storm, a mode too stiff for the grid), as the single-run simulator would.
+    (an event storm, a mode too stiff for the grid), as the single-run simulator would; without
+    ``strict`` such a set's ``errors[i]`` says it instead. With ``stop_hops`` > 0 a run ends
+    at its touchdown of that number (its final state is the state there).
     """
     n = len(params)
-    if not (len(laws) == n and len(x0) == n):
-        raise ValueError(f"params, laws and x0 must have one entry per set: {n}, {len(laws)}, "
-                         f"{len(x0)}")
-    if not (duration >= 0.0 and np.isfinite(duration)):
+    spans = np.broadcast_to(np.asarray(duration, dtype=float), (n,)).reshape(n, 1)
+    if not np.all((spans >= 0.0) & np.isfinite(spans)):
         raise ModelError(f"cannot advance by {duration} s")
-    prms = np.array([param_vector(p) for p in params]).reshape(n, len(kb.PARAM_NAMES))
+    return _run(params, laws, x0, np.zeros(n), np.zeros((n, 1)), spans.copy(), False,
+                events_per_second, phases, strict, stop_hops)
+
+
+def sample_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
+                 x0: Sequence[State], ends: np.ndarray, inputs: np.ndarray | None = None,
+                 t0: np.ndarray | None = None, phases: Sequence[Phase | None] | None = None,
+                 reselect: bool = False, events_per_second: float = 40.0,
+                 strict: bool = True) -> BatchResult:
+    """Every set i from ``x0[i]`` at ``t0[i]`` (default 0) through pieces k: the held torque
+    ``inputs[i, k]`` [Nm] (for :meth:`TorqueLaw.held`; default 0) up to the time ``ends[i, k]``
+    [s]; the state at each piece's end is in ``samples``. ``reselect`` selects the mode anew at
+    every piece, as :meth:`HybridSimulator.set_input` does (a replay of recorded torques)."""
+    n = len(params)
+    ends = np.asarray(ends, dtype=float).reshape(n, -1)
+    if not np.all(np.isfinite(ends)):
+        raise ModelError("the pieces' end times must be finite")
+    inputs = (np.zeros_like(ends) if inputs is None
+              else np.asarray(inputs, dtype=float).reshape(ends.shape))
+    if not np.all(np.isfinite(inputs)):
+        raise ModelError("a held torque input is not finite")
+    t0 = np.zeros(n) if t0 is None else np.asarray(t0, dtype=float).reshape(n)
+    return _run(params, laws, x0, t0, inputs, ends, reselect, events_per_second, phases, strict,
+                0)
+
+
+def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence[State],
+         t0: np.ndarray, inputs: np.ndarray, ends: np.ndarray, reselect: bool,
+         events_per_second: float, phases: Sequence[Phase | None] | None,
+         strict: bool, stop_hops: int) -> BatchResult:
+    n = len(params)
+    phases = [None] * n if phases is None else list(phases)
+    if not (len(laws) == n and len(x0) == n and len(phases) == n):
+        raise ValueError(f"params, laws, x0 and phases must have one entry per set: {n}, "
+                         f"{len(laws)}, {len(x0)}, {len(phases)}")
+    vectors: dict[int, np.ndarray] = {}  # sets often share one robot: build its vector once
+    for p in params:
+        if id(p) not in vectors:
+            vectors[id(p)] = param_vector(p)
+    prms = np.array([vectors[id(p)] for p in params]).reshape(n, len(kb.PARAM_NAMES))
     law_arr = np.array([law_array(law) for law in laws]).reshape(n, 2, 6)
     y0 = np.zeros((n, 6))
-    phases = np.zeros(n, dtype=np.int64)
-    for i, (p, x) in enumerate(zip(params, x0)):
+    ph0 = np.zeros(n, dtype=np.int64)
+    errors: list[str | None] = [None] * n
+    for i, (p, x, f) in enumerate(zip(params, x0, phases)):
         try:
-            phases[i] = int(initial_phase(State(*x), p))  # the single run's checks
+            ph0[i] = int(initial_phase(State(*x), p, f))  # the single run's checks
         except ModelError as exc:
-            raise ModelError(f"set {i}: {exc}") from exc
+            if strict:
+                raise ModelError(f"set {i}: {exc}") from exc
+            errors[i] = str(exc)
         y0[i, :4] = x
         y0[i, 4] = 1.0
-    cap = int(events_per_second * duration) + 64
-    todo = np.arange(n)
+        y0[i, 5] = inputs[i, 0]
+    span = float(np.max(ends[:, -1] - t0, initial=0.0)) if n else 0.0
+    cap = int(events_per_second * max(span, 0.0)) + 64
+    todo = np.array([i for i in range(n) if errors[i] is None], dtype=np.int64)
     events: list[np.ndarray] = [np.empty((0, kb.EV_COLS))] * n
     final = np.zeros((n, 4))
     final_phase = np.zeros(n, dtype=np.int64)
     work = np.zeros(n)
     hops = np.zeros(n, dtype=np.int64)
+    samples = np.full((n, ends.shape[1], 6), np.nan)
     while len(todo):
         m = len(todo)
         ev = np.zeros((m, cap, kb.EV_COLS))
@@ -94,17 +148,29 @@ def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
         ph_end = np.zeros(m, dtype=np.int64)
         w = np.zeros(m)
         hp = np.zeros(m, dtype=np.int64)
-        kb.run_batch(prms[todo], law_arr[todo], y0[todo], phases[todo], float(duration),
-                     HybridSimulator.max_step, ev, n_ev, status, y_end, ph_end, w, hp)
+        smp = np.zeros((m, ends.shape[1], 6))
+        # sets of one robot and law share the modes built: the engine runs them as a group
+        keys = [prms[i].tobytes() + law_arr[i].tobytes() for i in todo]
+        order = sorted(range(m), key=keys.__getitem__)
+        firsts = [k for k in range(m) if k == 0 or keys[order[k]] != keys[order[k - 1]]]
+        rows = todo[order]
+        kb.run_batch(prms[rows[firsts]], law_arr[rows[firsts]], np.array([*firsts, m]),
+                     y0[rows], ph0[rows], t0[rows], inputs[rows], ends[rows], reselect,
+                     HybridSimulator.max_step, ev, n_ev, status, y_end, ph_end, w, hp, smp,
+                     stop_hops)
+        todo = rows
         for j, i in enumerate(todo.tolist()):
             if status[j] not in (0, 4):
-                raise ModelError(f"set {i}: {kb.STATUS[status[j]]}")
+                if strict:
+                    raise ModelError(f"set {i}: {kb.STATUS[status[j]]}")
+                errors[i] = kb.STATUS[status[j]]
             if status[j] == 0:
                 events[i] = ev[j, :n_ev[j]].copy()
                 final[i], final_phase[i], work[i], hops[i] = y_end[j, :4], ph_end[j], w[j], hp[j]
+                samples[i] = smp[j]
         todo = todo[status == 4]  # the event buffer was too small: again with a larger one
         cap *= 4
-    return BatchResult(events, final, final_phase, work, hops)
+    return BatchResult(events, final, final_phase, work, hops, errors, samples)
 
 
-__all__ = ["BatchResult", "EVENT_NAMES", "param_vector", "simulate_batch"]
+__all__ = ["BatchResult", "EVENT_NAMES", "param_vector", "sample_batch", "simulate_batch"]

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from hopper_sim._engine import EVENT_NAMES
+from hopper_sim.batch import ModeCache, sample_batch, simulate_batch
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw
 from hopper_sim.law_config import LawConfig
 from hopper_sim.model import ModelError, Phase, State
@@ -82,7 +83,9 @@ class Grid(Sequence):
     def __getitem__(self, i):  # type: ignore[override]
         if isinstance(i, slice):
             return [self[j] for j in range(*i.indices(len(self)))]
-        idx = np.unravel_index(i, self.shape)
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"point {i} of a {len(self)}-point grid")
+        idx = np.unravel_index(i % len(self), self.shape)
         return {n: float(v[k]) for n, v, k in zip(self.names, self.values, idx)}
 
     def index_of(self, point: dict[str, float]) -> int | None:
@@ -174,14 +177,13 @@ TICKS = _ticks()
 
 
 def return_times(params: list[HopperParams], gains: list[LawConfig], p: np.ndarray,
-                 pdot: np.ndarray, coarse: int = 10, window: int = 100) -> np.ndarray:
+                 pdot: np.ndarray, coarse: int = 10, window: int = 100,
+                 modes: ModeCache | None = None) -> np.ndarray:
     """:func:`return_time` for every set, in batches: the state every ``coarse`` ticks
     first. A stretch back at the stop that lasts ``HOLD`` spans at least ``HOLD / TICK`` ticks,
     so it holds at least ``HOLD / TICK // coarse`` coarse samples in a row: only around such
     runs is the state sampled at every tick, from the coarse sample before the run (not back)
     to the one after it, ``window`` ticks at a time."""
-    from hopper_sim.batch import sample_batch
-
     n = len(params)
     laws = [TorqueLaw.paper(prm, g.taubar, g.kp, g.kd, p_ref=prm.p_min)
             for prm, g in zip(params, gains)]
@@ -190,7 +192,7 @@ def return_times(params: list[HopperParams], gains: list[LawConfig], p: np.ndarr
     x0 = [State(prm.l0 + 50.0, 0.0, max(pi, prm.p_min), vi)
           for prm, pi, vi in zip(params, p, pdot)]
     res = sample_batch(params, laws, x0, np.tile(TICKS[marks[1:]], (n, 1)),
-                       phases=[Phase.FLIGHT] * n)
+                       phases=[Phase.FLIGHT] * n, modes=modes)
     assert res.samples is not None
     xs = np.concatenate([np.array(x0).reshape(n, 1, 4), res.samples[:, :, :4]], axis=1)
     p_min = np.array([prm.p_min for prm in params])
@@ -213,7 +215,7 @@ def return_times(params: list[HopperParams], gains: list[LawConfig], p: np.ndarr
         fine = sample_batch([params[i] for i in sets], [laws[i] for i in sets],
                             [State(*x) for _, _, x in wins], ends,
                             t0=np.array([TICKS[lo] for lo, _, _ in wins]),
-                            phases=[Phase.FLIGHT] * len(sets))
+                            phases=[Phase.FLIGHT] * len(sets), modes=modes)
         assert fine.samples is not None
         for j, (i, (lo, hi, x)) in enumerate(zip(sets, wins)):
             ys = np.vstack([x[None, :], fine.samples[j, :hi - lo, :4]])
@@ -272,8 +274,6 @@ def evaluate_batch(points: list[dict[str, float]], base: HopperParams, gains: La
     """:func:`evaluate` for many points at once: each stage (the settling runs, the cycle's
     settling runs, every Newton round with its finite differences, the nut's return) is one
     batch on the compiled engine, over the machine's cores."""
-    from hopper_sim.batch import simulate_batch
-
     rows: list[dict] = [{**pt, **{m: math.nan for m in METRICS}, "status": "ok"}
                         for pt in points]
     ok, prms, gs = [], [], []
@@ -293,7 +293,8 @@ def evaluate_batch(points: list[dict[str, float]], base: HopperParams, gains: La
     laws = [TorqueLaw.paper(prm, g.taubar, g.kp, g.kd, p_ref=prm.p_min)
             for prm, g in zip(prms, gs)]
     drops = [State(max(drop, prm.l0 + 1e-3), 0.0, prm.p_min, 0.0) for prm in prms]
-    settle = simulate_batch(prms, laws, drops, duration, strict=False)
+    modes = ModeCache()  # every stage runs the same robots and laws: modes built once
+    settle = simulate_batch(prms, laws, drops, duration, strict=False, modes=modes)
     lift = np.full((len(ok), 2), np.nan)
     guess = np.full((len(ok), 3), np.nan)
     for j, i in enumerate(ok):
@@ -320,7 +321,7 @@ def evaluate_batch(points: list[dict[str, float]], base: HopperParams, gains: La
     run_ok = [j for j, i in enumerate(ok) if settle.errors[j] is None]
     cycles = cycles_for_paper_law([prms[j] for j in run_ok],
                                   [(gs[j].taubar, gs[j].kp, gs[j].kd) for j in run_ok],
-                                  guesses=guess[run_ok])
+                                  guesses=guess[run_ok], modes=modes)
     for j, cyc in zip(run_ok, cycles):
         row = rows[ok[j]]
         if isinstance(cyc, NoCycleError):
@@ -332,7 +333,7 @@ def evaluate_batch(points: list[dict[str, float]], base: HopperParams, gains: La
     lifted = [j for j in run_ok if np.isfinite(lift[j, 0])]
     if lifted:
         trs = return_times([prms[j] for j in lifted], [gs[j] for j in lifted],
-                           lift[lifted, 0], lift[lifted, 1])
+                           lift[lifted, 0], lift[lifted, 1], modes=modes)
         for j, tr in zip(lifted, trs):
             rows[ok[j]]["return_time"] = float(tr)
             rows[ok[j]]["min_hop_height"] = float(prms[j].g * tr ** 2 / 8.0)

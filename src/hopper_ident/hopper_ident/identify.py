@@ -17,22 +17,28 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
 from hopper_ident.replay import (
     Recording,
+    Trace,
     local_state,
+    plan_replays,
+    replay_many,
+    replay_stepwise,
     require_hops,
     safe_replay,
     torque_lag,
     with_lag,
 )
-from hopper_sim.model import State
+from hopper_sim.model import ModelError, State
 from hopper_sim.params import MODEL_KEYS, HopperParams, ParameterError
 
 DEFAULT_FIT = ("F_p", "F_z", "F_a", "c")
@@ -78,9 +84,11 @@ class Evaluator:
     """Residuals of the hop replays for a vector ``[fitted params..., x0 of hop 0, ...]``."""
 
     def __init__(self, rec: Recording, base: HopperParams, names: tuple[str, ...],
-                 segments: list[tuple[int, int]]) -> None:
+                 segments: list[tuple[int, int]], stepwise: bool = False) -> None:
         self.rec, self.base, self.names, self.segments = rec, base, names, segments
         self.sigma = np.array(NOMINAL_SIGMA)
+        self.stepwise = stepwise
+        self.plan = plan_replays(rec, segments)
 
     def params(self, theta: np.ndarray) -> HopperParams:
         return self.base.replace(**{n: float(v) for n, v in zip(self.names, theta)})
@@ -92,12 +100,60 @@ class Evaluator:
             prm = self.params(theta[:len(self.names)])
         except ParameterError:
             return np.full(2 * (b - a), MISS)
-        tr = safe_replay(prm, self.rec, a, b, State.from_array(theta[k:k + 4]))
+        x0 = State.from_array(theta[k:k + 4])
+        if self.stepwise:
+            try:
+                tr: Trace | None = replay_stepwise(prm, self.rec, a, b, x0)
+            except ModelError:
+                tr = None
+        else:
+            tr = safe_replay(prm, self.rec, a, b, x0)
+        return self._residuals(tr, a, b)
+
+    def _residuals(self, tr: Trace | None, a: int, b: int) -> np.ndarray:
         if tr is None:
             return np.full(2 * (b - a), MISS)
         rz = (tr.z[1:] - self.rec.z[a + 1:b + 1]) / self.sigma[0]
         rp = (tr.p[1:] - self.rec.p[a + 1:b + 1]) / self.sigma[1]
         return np.concatenate([rz, rp])
+
+    def residuals_many(self, thetas: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """The whole residual vector of every theta: all hops of all of them in one batch."""
+        ng = len(self.names)
+        prms, segs, x0s, owner = [], [], [], []
+        bad = set()
+        for t, theta in enumerate(thetas):
+            try:
+                prm = self.params(theta[:ng])
+            except ParameterError:
+                bad.add(t)
+                continue
+            for j, seg in enumerate(self.segments):
+                prms.append(prm)
+                segs.append(seg)
+                x0s.append(State.from_array(theta[ng + 4 * j:ng + 4 * j + 4]))
+                owner.append(t)
+        good = len(thetas) - len(bad)
+        traces = iter(replay_many(prms, self.rec, segs, x0s, plan=self.plan.repeat(good)))
+        out = []
+        for t in range(len(thetas)):
+            out.append(np.concatenate([
+                np.full(2 * (b - a), MISS) if t in bad else self._residuals(next(traces), a, b)
+                for a, b in self.segments]))
+        return out
+
+
+class _Batched:
+    """A map for ``least_squares(workers=...)``: the finite-difference points of a Jacobian
+    evaluated as one batch (``to_theta`` makes the full vector from the solver's)."""
+
+    def __init__(self, ev: Evaluator, to_theta, count) -> None:
+        self.ev, self.to_theta, self.count = ev, to_theta, count
+
+    def __call__(self, _fun, xs) -> list[np.ndarray]:
+        thetas = [self.to_theta(np.asarray(x)) for x in xs]
+        self.count(len(thetas))
+        return self.ev.residuals_many(thetas)
 
 
 _WORKER: Evaluator | None = None
@@ -138,8 +194,13 @@ class FitResult:
 
 def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAULT_FIT,
              workers: int | None = None, max_hops: int | None = None,
-             progress=None) -> FitResult:
-    """Fit ``names`` (starting from ``base``) to the recording; see the module docstring."""
+             progress=None, stepwise: bool = False) -> FitResult:
+    """Fit ``names`` (starting from ``base``) to the recording; see the module docstring.
+
+    The replays run on the compiled engine, every Jacobian's finite differences (all hops,
+    all perturbed vectors) as one batch over ``workers`` cores (default: all). ``stepwise``
+    is the reference path instead: each hop replayed on the single-run simulator, the
+    Jacobian's points one after another, the hops over ``workers`` local processes."""
     names = check_names(list(names))
     if max_hops is not None and max_hops < MIN_HOPS:
         raise IdentifyError(f"--max-hops = {max_hops}: allowed range is [{MIN_HOPS}, inf)")
@@ -148,7 +209,7 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
         segs = segs[:max_hops]
     lag, lag_errors = torque_lag(rec, base, segs)
     rec = with_lag(rec, lag)
-    ev = Evaluator(rec, base, names, segs)
+    ev = Evaluator(rec, base, names, segs, stepwise=stepwise)
     ng = len(names)
     x0 = [local_state(rec, a, base) for a, _ in segs]
     theta0 = np.concatenate([[getattr(base, n) for n in names]] + [np.array(x) for x in x0])
@@ -166,12 +227,23 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
     sparsity[:, :ng] = 1
     for j in range(len(segs)):
         sparsity[offsets[j]:offsets[j + 1], ng + 4 * j:ng + 4 * j + 4] = 1
-    workers = workers if workers is not None else min(os.cpu_count() or 1, 4)
+    if stepwise:
+        workers = workers if workers is not None else min(os.cpu_count() or 1, 4)
+    elif workers is not None:
+        numba.set_num_threads(max(1, min(workers, numba.config.NUMBA_NUM_THREADS)))
     pool = (ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(ev,))
-            if workers > 1 else None)
+            if stepwise and workers is not None and workers > 1 else None)
     calls = [0]
 
+    def count(k: int) -> None:
+        calls[0] += k
+        if progress is not None:
+            progress(calls[0])
+
     def fun(theta: np.ndarray) -> np.ndarray:
+        if not stepwise:
+            count(1)
+            return ev.residuals_many([theta])[0]
         calls[0] += 1
         parts: list[np.ndarray]
         if pool is None:
@@ -201,19 +273,26 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
         # first the hops' initial states alone (the local fits leave velocity errors that the
         # shared parameters would otherwise bend to absorb), then everything together
         head = theta0[:ng]
-        states = least_squares(lambda x: fun(np.concatenate([head, x])), theta0[ng:],
+        with_head = lambda x: np.concatenate([head, x])  # noqa: E731
+        states = least_squares(lambda x: fun(with_head(x)), theta0[ng:],
                                jac_sparsity=sparsity[:, ng:], **{
                                    **opts, "bounds": (lo[ng:], hi[ng:]), "x_scale": scale[ng:],
-                                   "max_nfev": 10})
+                                   "max_nfev": 10},
+                               **({} if stepwise else {"workers": _Batched(ev, with_head,
+                                                                           count)}))
         theta0 = np.concatenate([head, states.x])
         opts["jac_sparsity"] = sparsity
+        if not stepwise:
+            opts["workers"] = _Batched(ev, lambda x: x, count)
         sol = least_squares(fun, theta0, **opts)
         # second pass: weights from each channel's own residual scatter
         ev.sigma = np.maximum(np.array(channel_rms(sol.fun)), 1e-8)
         sol = least_squares(fun, sol.x, **opts)
         result = _summarise(sol, ev, theta0, lo, scale, rms_before, channel_rms(sol.fun),
                             calls[0])
-        result.sensitivity = _sensitivity(fun, sol.x, ev, channel_rms)
+        many = None if stepwise else (lambda ths: [np.asarray(r) for r in
+                                                   ev.residuals_many(ths)])
+        result.sensitivity = _sensitivity(fun, sol.x, ev, channel_rms, many)
         for name, (sz, sp) in result.sensitivity.items():
             if max(sz, sp) < NO_EFFECT:
                 result.not_identifiable[name] = (
@@ -276,18 +355,17 @@ def _summarise(sol, ev: Evaluator, theta0: np.ndarray, lo: list[float],
         segments=list(ev.segments), x0=sol.x[ng:].reshape(-1, 4))
 
 
-def _sensitivity(fun, theta: np.ndarray, ev: Evaluator,
-                 channel_rms) -> dict[str, tuple[float, float]]:
+def _sensitivity(fun, theta: np.ndarray, ev: Evaluator, channel_rms,
+                 many=None) -> dict[str, tuple[float, float]]:
     """RMS change of the replayed z and p [m] when each parameter grows by 10 % (or by 0.1 of
-    its unit where it is zero), the hops' initial states held."""
-    base = fun(theta)
-    out = {}
-    for i, nme in enumerate(ev.names):
+    its unit where it is zero), the hops' initial states held (``many``: all in one batch)."""
+    thetas = [theta]
+    for i in range(len(ev.names)):
         th = theta.copy()
         th[i] += 0.1 * abs(th[i]) if abs(th[i]) > 1e-6 else 0.1
-        diff = fun(th) - base
-        out[nme] = channel_rms(diff)
-    return out
+        thetas.append(th)
+    res = many(thetas) if many is not None else [fun(th) for th in thetas]
+    return {nme: channel_rms(r - res[0]) for nme, r in zip(ev.names, res[1:])}
 
 
 def identified_params(base: HopperParams, fit: FitResult) -> HopperParams:

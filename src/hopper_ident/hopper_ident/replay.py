@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +21,7 @@ import numpy as np
 from hopper_control.estimator import EventKind
 from hopper_ident.analysis import AnalysisError, Run, estimate, gaps, load
 from hopper_sim import model
-from hopper_sim.hybrid import HybridSimulator
+from hopper_sim.hybrid import HybridSimulator, TorqueLaw
 from hopper_sim.model import ModelError, Phase, State
 from hopper_sim.params import HopperParams
 
@@ -30,6 +31,7 @@ from hopper_sim.params import HopperParams
 # leaves about 1 um).
 HW_GRID = 1e-4  # s
 FIT_WINDOW = 8    # samples each side for the local fit of position and velocity
+HELD = TorqueLaw.held()
 
 
 class ReplayError(AnalysisError):
@@ -131,11 +133,98 @@ class Trace:
 
 def replay(params: HopperParams, rec: Recording, i0: int, i1: int, x0: State,
            phase0: Phase | None = None) -> Trace:
-    """Simulate from ``x0`` at sample ``i0`` to sample ``i1`` with the recorded torque.
+    """Simulate from ``x0`` at sample ``i0`` to sample ``i1`` with the recorded torque, on the
+    compiled engine.
 
     ``phase0`` defaults to the phase that ``x0`` implies (flight above ``l0``). Raises
     :class:`ModelError` when the model cannot start there (e.g. a stance state below the stop).
     """
+    tr = replay_many([params], rec, [(i0, i1)], [x0], [phase0], strict=True)[0]
+    assert tr is not None
+    return tr
+
+
+def replay_many(params: Sequence[HopperParams], rec: Recording,
+                segments: Sequence[tuple[int, int]], x0: Sequence[State],
+                phase0: Sequence[Phase | None] | None = None, strict: bool = False,
+                plan: Plan | None = None) -> list[Trace | None]:
+    """:func:`replay` of every (params[j], segments[j], x0[j]) in one batch on the compiled
+    engine: each sample period is a piece with its recorded torque held, the mode selected
+    anew at each, as :meth:`HybridSimulator.set_input` does. A replay the model refuses is
+    None (without ``strict``; with it, the ModelError is raised). ``plan`` (of
+    :func:`plan_replays` for these segments) saves building the pieces again."""
+    from hopper_sim.batch import sample_batch
+
+    n = len(params)
+    if n == 0:
+        return []
+    plan = plan if plan is not None else plan_replays(rec, segments)
+    res = sample_batch(params, [HELD] * n, x0, plan.ends, plan.inputs, t0=plan.t0,
+                       phases=None if phase0 is None else list(phase0), reselect=True,
+                       strict=strict)
+    assert res.samples is not None
+    out: list[Trace | None] = []
+    for j, (i0, i1) in enumerate(segments):
+        if res.errors[j] is not None:
+            out.append(None)
+            continue
+        a = res.samples[j, :i1 - i0 + 1]
+        out.append(Trace(rec.t[i0:i1 + 1], a[:, 0], a[:, 1], a[:, 2], a[:, 3],
+                         a[:, 4].astype(int), a[:, 5]))
+    return out
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The engine's pieces for replays of some segments: end times and held torques (a first
+    empty piece samples the start), padded to one width, and the start times."""
+
+    ends: np.ndarray
+    inputs: np.ndarray
+    t0: np.ndarray
+
+    def repeat(self, k: int) -> Plan:
+        """The plan for the same segments k times over, in that order."""
+        return Plan(np.tile(self.ends, (k, 1)), np.tile(self.inputs, (k, 1)),
+                    np.tile(self.t0, k))
+
+
+def plan_replays(rec: Recording, segments: Sequence[tuple[int, int]]) -> Plan:
+    n = len(segments)
+    width = max(i1 - i0 for i0, i1 in segments) + 1
+    ends = np.empty((n, width))
+    inputs = np.zeros((n, width))
+    for j, (i0, i1) in enumerate(segments):
+        m = i1 - i0
+        # the ends summed period by period, as the single-run replay's clock sums them
+        ends[j, :m + 1] = _clock(rec, i0, i1)
+        ends[j, m + 1:] = ends[j, m]
+        inputs[j, 1:m + 1] = rec.u[i0:i1]
+        inputs[j, m + 1:] = rec.u[i1 - 1] if m else 0.0
+    return Plan(ends, inputs, np.array([rec.t[i0] for i0, _ in segments], dtype=float))
+
+
+def _clock(rec: Recording, i0: int, i1: int) -> np.ndarray:
+    """The times of samples i0..i1 as :func:`replay_stepwise` reaches them: from t[i0], each
+    period added in its power-of-two pieces of the grid."""
+    lengths = [rec.grid * 2 ** b for b in range(12)]
+    t = float(rec.t[i0])
+    out = [t]
+    for k in range(i0, i1):
+        n = int(rec.steps[k])
+        for b in range(n.bit_length() - 1, -1, -1):
+            while n >= 1 << b:
+                t = t + lengths[min(b, 11)]
+                n -= 1 << min(b, 11)
+        out.append(t)
+    return np.array(out)
+
+
+def replay_stepwise(params: HopperParams, rec: Recording, i0: int, i1: int, x0: State,
+                    phase0: Phase | None = None) -> Trace:
+    """:func:`replay` on the single-run simulator, one sample period per call from Python
+    (periods of several grid steps in power-of-two pieces): the reference the batch replay is
+    tested and benchmarked against."""
     if phase0 is None:
         phase0 = Phase.FLIGHT if x0.z > params.l0 else Phase.STANCE
     sim = HybridSimulator(params)

@@ -23,7 +23,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
+from numba.typed import List
 
 from hopper_sim import _engine as kb
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw, initial_phase, law_array, param_vector
@@ -60,31 +62,55 @@ class BatchResult:
         return self.of_kind(i, "apex")[:, 2]
 
 
+class ModeCache:
+    """The engine's stores of built modes, kept from one batch call to the next: a stage of a
+    search that runs the same robots and laws again (a sweep's cycle search, its return-time
+    search) then builds no mode twice. One store per (robot and law, part) slot; a store is
+    about 10 MB of address space, of which only the modes built are touched."""
+
+    def __init__(self) -> None:
+        self._slots: dict[tuple[bytes, int], int] = {}
+        self._all: list = []
+
+    def stores(self, keys: list[tuple[bytes, int]]):
+        """A typed list of the stores of these slots (new ones where not built yet)."""
+        out = List()
+        for k in keys:
+            i = self._slots.get(k)
+            if i is None:
+                i = self._slots[k] = len(self._all)
+                self._all.append(kb.new_store(False))
+            out.append(self._all[i])
+        return out
+
+
 def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
                    x0: Sequence[State], duration: float | np.ndarray,
                    events_per_second: float = 40.0, phases: Sequence[Phase | None] | None = None,
-                   strict: bool = True, stop_hops: int = 0) -> BatchResult:
+                   strict: bool = True, stop_hops: int = 0,
+                   modes: ModeCache | None = None) -> BatchResult:
     """Simulate every (params[i], laws[i], x0[i]) for ``duration`` seconds [s] (one for all,
     or one per set), in ``phases[i]`` (default: flight above l0, stance at or below).
 
     Raises ModelError, naming the set, for an invalid initial state or a run the model refuses
     (an event storm, a mode too stiff for the grid), as the single-run simulator would; without
     ``strict`` such a set's ``errors[i]`` says it instead. With ``stop_hops`` > 0 a run ends
-    at its touchdown of that number (its final state is the state there).
+    at its touchdown of that number (its final state is the state there). ``modes`` keeps the
+    modes built for the next call with the same robots and laws.
     """
     n = len(params)
     spans = np.broadcast_to(np.asarray(duration, dtype=float), (n,)).reshape(n, 1)
     if not np.all((spans >= 0.0) & np.isfinite(spans)):
         raise ModelError(f"cannot advance by {duration} s")
     return _run(params, laws, x0, np.zeros(n), np.zeros((n, 1)), spans.copy(), False,
-                events_per_second, phases, strict, stop_hops)
+                events_per_second, phases, strict, stop_hops, modes)
 
 
 def sample_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
                  x0: Sequence[State], ends: np.ndarray, inputs: np.ndarray | None = None,
                  t0: np.ndarray | None = None, phases: Sequence[Phase | None] | None = None,
                  reselect: bool = False, events_per_second: float = 40.0,
-                 strict: bool = True) -> BatchResult:
+                 strict: bool = True, modes: ModeCache | None = None) -> BatchResult:
     """Every set i from ``x0[i]`` at ``t0[i]`` (default 0) through pieces k: the held torque
     ``inputs[i, k]`` [Nm] (for :meth:`TorqueLaw.held`; default 0) up to the time ``ends[i, k]``
     [s]; the state at each piece's end is in ``samples``. ``reselect`` selects the mode anew at
@@ -99,13 +125,13 @@ def sample_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
         raise ModelError("a held torque input is not finite")
     t0 = np.zeros(n) if t0 is None else np.asarray(t0, dtype=float).reshape(n)
     return _run(params, laws, x0, t0, inputs, ends, reselect, events_per_second, phases, strict,
-                0)
+                0, modes)
 
 
 def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence[State],
          t0: np.ndarray, inputs: np.ndarray, ends: np.ndarray, reselect: bool,
          events_per_second: float, phases: Sequence[Phase | None] | None,
-         strict: bool, stop_hops: int) -> BatchResult:
+         strict: bool, stop_hops: int, modes: ModeCache | None) -> BatchResult:
     n = len(params)
     phases = [None] * n if phases is None else list(phases)
     if not (len(laws) == n and len(x0) == n and len(phases) == n):
@@ -152,9 +178,22 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
         # sets of one robot and law share the modes built: the engine runs them as a group
         keys = [prms[i].tobytes() + law_arr[i].tobytes() for i in todo]
         order = sorted(range(m), key=keys.__getitem__)
-        firsts = [k for k in range(m) if k == 0 or keys[order[k]] != keys[order[k - 1]]]
+        # ... of at most a share of the sets, so that one robot's many runs use every core
+        most = max(1, -(-m // (2 * numba.get_num_threads())))
+        firsts, size = [], 0
+        for k in range(m):
+            size += 1
+            if k == 0 or keys[order[k]] != keys[order[k - 1]] or size > most:
+                firsts.append(k)
+                size = 1
         rows = todo[order]
-        kb.run_batch(prms[rows[firsts]], law_arr[rows[firsts]], np.array([*firsts, m]),
+        group_keys = []
+        for k in range(len(firsts)):  # a robot and law split over several groups: a store each
+            same = k and keys[order[firsts[k]]] == keys[order[firsts[k - 1]]]
+            part = group_keys[-1][1] + 1 if same else 0
+            group_keys.append((keys[order[firsts[k]]], part))
+        stores = (modes if modes is not None else ModeCache()).stores(group_keys)
+        kb.run_batch(stores, prms[rows[firsts]], law_arr[rows[firsts]], np.array([*firsts, m]),
                      y0[rows], ph0[rows], t0[rows], inputs[rows], ends[rows], reselect,
                      HybridSimulator.max_step, ev, n_ev, status, y_end, ph_end, w, hp, smp,
                      stop_hops)
@@ -173,4 +212,5 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
     return BatchResult(events, final, final_phase, work, hops, errors, samples)
 
 
-__all__ = ["BatchResult", "EVENT_NAMES", "param_vector", "sample_batch", "simulate_batch"]
+__all__ = ["BatchResult", "EVENT_NAMES", "ModeCache", "param_vector", "sample_batch",
+           "simulate_batch"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,6 +19,9 @@ from hopper_sim._engine import EVENT_NAMES
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw
 from hopper_sim.model import ModelError, Phase, State
 from hopper_sim.params import HopperParams
+
+if TYPE_CHECKING:
+    from hopper_sim.batch import ModeCache
 
 _TD, _LO, _APEX = (EVENT_NAMES.index(k) for k in ("touchdown", "liftoff", "apex"))
 
@@ -122,7 +126,8 @@ def cycle_for_paper_law(params: HopperParams, taubar: float, kp: float, kd: floa
 # -- many cycles at once, on the batch engine -------------------------------------------------
 
 def return_maps(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], ws: np.ndarray,
-                max_hop_time: float = 3.0) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
+                max_hop_time: float = 3.0, modes: ModeCache | None = None
+                ) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
     """:class:`ReturnMap` of every (params[i], laws[i]) at ``ws[i]``, in one batch whose runs
     end at their touchdown.
 
@@ -143,7 +148,8 @@ def return_maps(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], ws: n
             todo.append(i)
     x0 = [State(params[i].l0, ws[i, 0], max(ws[i, 1], params[i].p_min), ws[i, 2]) for i in todo]
     res = simulate_batch([params[i] for i in todo], [laws[i] for i in todo], x0, max_hop_time,
-                         phases=[Phase.STANCE] * len(todo), strict=False, stop_hops=1)
+                         phases=[Phase.STANCE] * len(todo), strict=False, stop_hops=1,
+                         modes=modes)
     for j, i in enumerate(todo):
         if res.errors[j] is not None:
             errors[i] = f"{res.errors[j]} in the hop from {ws[i].tolist()}"
@@ -161,8 +167,8 @@ def return_maps(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], ws: n
 
 def find_cycles(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], guesses: np.ndarray,
                 tol: float = 1e-10, max_iter: int = 30, step: float = 1e-6,
-                chord: np.ndarray | None = None,
-                contraction: float = 0.05) -> list[CycleResult | NoCycleError]:
+                chord: np.ndarray | None = None, contraction: float = 0.05,
+                modes: ModeCache | None = None) -> list[CycleResult | NoCycleError]:
     """:func:`find_cycle` for every set, the iterations of all sets in step: each round is one
     batch of the return maps at every unfinished set's point (with its central differences
     where a Jacobian is due). For a set with ``chord[i]`` (a guess close to the cycle) the
@@ -192,7 +198,7 @@ def find_cycles(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], guess
             ranges[i] = (k0, len(sets))
         idx = [s[0] for s in sets]
         pw, apex, errors = return_maps([params[i] for i in idx], [laws[i] for i in idx],
-                                       np.array([s[1] for s in sets]))
+                                       np.array([s[1] for s in sets]), modes=modes)
         still = []
         for i in active:
             k0, k1 = ranges[i]
@@ -254,11 +260,13 @@ def _columns(sets: list[tuple[int, np.ndarray]], i: int, w: np.ndarray, step: fl
 
 def cycles_for_paper_law(params: Sequence[HopperParams],
                          gains: Sequence[tuple[float, float, float]], settle_hops: int = 60,
-                         guesses: np.ndarray | None = None) -> list[CycleResult | NoCycleError]:
+                         guesses: np.ndarray | None = None,
+                         modes: ModeCache | None = None) -> list[CycleResult | NoCycleError]:
     """:func:`cycle_for_paper_law` for every (params[i], (taubar, kp, kd) = gains[i]) in
     batches. ``guesses[i]`` (touchdown states (zdot, p, pdot) of hopping that has settled
     already, NaN where there is none) start Newton there instead of after a settling run of its
-    own: it converges to the same cycle."""
+    own: it converges to the same cycle. ``modes`` keeps the modes built across the batches
+    (:class:`hopper_sim.batch.ModeCache`)."""
     from hopper_sim.batch import simulate_batch
 
     n = len(params)
@@ -273,7 +281,8 @@ def cycles_for_paper_law(params: Sequence[HopperParams],
         # settle_hops touchdowns: it can end at 60.1 s; its guess is the last touchdown
         res = simulate_batch([params[i] for i in todo], [laws[i] for i in todo],
                              [State(params[i].l0 + 0.1, 0.0, params[i].p_min, 0.0)
-                              for i in todo], 60.1, strict=False, stop_hops=settle_hops)
+                              for i in todo], 60.1, strict=False, stop_hops=settle_hops,
+                             modes=modes)
         for j, i in enumerate(todo):
             ev = res.events[j]
             td = ev[ev[:, 1] == EVENT_NAMES.index("touchdown")]
@@ -287,6 +296,6 @@ def cycles_for_paper_law(params: Sequence[HopperParams],
                                          f"kd {g[2]}")
     ok = [i for i in range(n) if i not in failed]
     found = find_cycles([params[i] for i in ok], [laws[i] for i in ok], guesses[ok],
-                        chord=given[ok])
+                        chord=given[ok], modes=modes)
     results: dict[int, CycleResult | NoCycleError] = {**failed, **dict(zip(ok, found))}
     return [results[i] for i in range(n)]

@@ -3,6 +3,7 @@
 import math
 
 from hopper_msgs.msg import (
+    AppliedTorque,
     HopperState,
     HopSummary,
     LegSensors,
@@ -15,6 +16,7 @@ SAMPLES = {
     LegSensors: dict(body_height=0.61, actuator_length=0.012, motor_velocity=-35.5,
                      leg_length=math.nan, motor_torque=1.1, commanded_torque=1.3),
     TorqueCommand: dict(torque=-0.75),
+    AppliedTorque: dict(torque=0.42),
     HopperState: dict(phase=HopperState.STANCE, body_height=0.59, body_velocity=-1.2,
                       actuator_length=0.02, actuator_velocity=0.1, hop=7),
     PhaseEvent: dict(event=PhaseEvent.APEX, hop=3, body_height=0.7, body_velocity=0.0,

@@ -91,6 +91,15 @@ def test_identify_works_unchanged_on_a_hardware_driver_bag(tmp_path):
         assert flagged == (fitted[name] == base[name]), (name, notes[name], fitted[name])
     res = run_cli(["compare", str(bag), "--params", str(cfg), "--out", str(tmp_path / "c")])
     assert res.returncode == 0 and "restarted every apex" in res.stdout, res.stderr[-2000:]
+    # the driver noted when it wrote each torque, and the replay plays each from then on: with
+    # the emulator's own model, the hops restarted at their apexes retrace it to a fraction of
+    # a millimetre (with the samples' period convention and a lag search: about 2 mm)
+    from hopper_ident.analysis import load
+
+    assert load(bag).applied is not None and len(load(bag).applied) > 2000
+    line = next(ln for ln in res.stdout.splitlines() if "restarted every apex" in ln)
+    rms_mm = float(line.split("RMS error")[1].split("mm")[0])
+    assert rms_mm < 0.5, line
 
 
 def test_identify_says_what_a_bag_lacks(tmp_path):

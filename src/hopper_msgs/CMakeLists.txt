@@ -18,6 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/PhaseEvent.msg"
   "msg/HopSummary.msg"
   "msg/PlantInfo.msg"
+  "msg/AppliedTorque.msg"
   DEPENDENCIES std_msgs
 )
 

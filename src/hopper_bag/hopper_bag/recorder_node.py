@@ -25,6 +25,7 @@ DEFAULT_TOPICS = [
     ("/hopper/sim/truth", "hopper_msgs/msg/HopperState"),
     ("/hopper/plant_info", "hopper_msgs/msg/PlantInfo"),
     ("/hopper/markers", "visualization_msgs/msg/MarkerArray"),
+    ("/hopper/applied_torque", "hopper_msgs/msg/AppliedTorque"),
     ("/joint_states", "sensor_msgs/msg/JointState"),
     ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
     ("/clock", "rosgraph_msgs/msg/Clock"),

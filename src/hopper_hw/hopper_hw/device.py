@@ -26,7 +26,7 @@ from hopper_hw import odrive_ascii as oa
 from hopper_sim.model import State
 from hopper_sim.params import HopperParams
 
-PHYSICS_DT = 0.001  # s: the model advances in steps of this, torque held over each
+PHYSICS_DT = 0.001  # s: the longest step the model advances in (the watchdogs are checked at each)
 
 
 @dataclass(eq=False)
@@ -84,20 +84,23 @@ class Device:
         return max(-a.torque_lim, min(a.torque_lim, a.input_torque))
 
     def advance(self, now: float, max_steps: int = 200) -> None:
-        """Bring the model and the watchdogs to wall time ``now`` (in PHYSICS_DT steps)."""
+        """Bring the model and the watchdogs to wall time ``now``: in PHYSICS_DT steps and a
+        last, shorter one, so that an encoder reading is of the state at ``now`` and a torque
+        acts from the moment its line is handled, as on the board, whose current loop and
+        encoder run at 8 kHz and more (the exact model has no step of its own)."""
         if self.held:
             self.t_phys = now
             self._check_watchdogs(now)
             return
-        n = int((now - self.t_phys) / PHYSICS_DT)
-        if n > max_steps:  # the host stalled: do not replay seconds of physics at once
+        if now - self.t_phys > max_steps * PHYSICS_DT:
+            # the host stalled: do not replay seconds of physics at once
             self.t_phys = now - max_steps * PHYSICS_DT
-            n = max_steps
-        for _ in range(max(n, 0)):
-            self.t_phys += PHYSICS_DT
+        while now - self.t_phys > 1e-7:
+            dt = min(PHYSICS_DT, now - self.t_phys)
+            self.t_phys += dt
             self._check_watchdogs(self.t_phys)
             self.sim.set_input(self.torque_output())
-            self.sim.advance(PHYSICS_DT)
+            self.sim.advance(dt)
 
     def excuse(self, stall: float) -> None:
         """The emulator itself did not run for ``stall`` seconds: move the watchdogs' last

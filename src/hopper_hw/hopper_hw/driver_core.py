@@ -11,6 +11,7 @@ motor is only left alone when the driver itself stops)."""
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TypeVar
@@ -74,6 +75,7 @@ class LegDriver:
     counts: dict = field(default_factory=lambda: {
         "samples": 0, "reads_failed": 0, "zero_after_failed_read": 0, "link_lost": 0,
         "connects": 0, "timeouts": 0, "stale_stamp": 0, "device_disarmed": 0})
+    wall_ns: Callable[[], int] = time.time_ns  # the clock the sample stamps are on
 
     def __post_init__(self) -> None:
         c = self.config
@@ -92,9 +94,17 @@ class LegDriver:
         self.next_status = 0.0
         self.next_arm_try = 0.0
         self.notices: list[tuple[str, str]] = []  # (level, text) for the node's logger
+        self.sent: list[tuple[int, float]] = []  # (wall ns, Nm) of each torque written
+        self.read_ns = 0  # wall ns of the last sample's encoder reading
 
     def _notice(self, level: str, text: str) -> None:
         self.notices.append((level, text))
+
+    def _send(self, tau: float) -> None:
+        """Write a torque to the device and note when it was written (for the node to
+        publish: a replay of the run switches the torque there)."""
+        self.device.set_torque(tau)
+        self.sent.append((self.wall_ns(), tau))
 
     # connection ---------------------------------------------------------------------------------
     def connect(self, now: float) -> bool:
@@ -136,13 +146,17 @@ class LegDriver:
         if not self.connect(now):
             return None
         c = self.config
+        before = self.wall_ns()
         ok, r = self._exchange(self.device.read, now)
+        # the device read its encoders while it answered: the middle of the exchange is the
+        # best guess of when (the stamp before the request was up to a reply time early)
+        self.read_ns = (before + self.wall_ns()) // 2
         if not ok or r is None:
             if self.connected and self.armed:
                 # no reading, so no command can answer one: zero torque now, which also feeds
                 # the device's watchdog through a burst of lost replies (a dead driver still
                 # trips it)
-                self._exchange(lambda: self.device.set_torque(0.0), now)
+                self._exchange(lambda: self._send(0.0), now)
                 self.applied = 0.0
                 self.counts["zero_after_failed_read"] += 1
             return None
@@ -162,7 +176,7 @@ class LegDriver:
             if not self.zero_sent:
                 self.counts["timeouts"] += 1
                 self._notice("warning", "no fresh torque command: zero torque")
-            self.device.set_torque(0.0)  # also feeds the device's watchdog
+            self._send(0.0)  # also feeds the device's watchdog
             self.applied, self.zero_sent = 0.0, True
         if now >= self.next_status:
             self.next_status = now + self.config.status_period
@@ -210,7 +224,7 @@ class LegDriver:
         if not self.armed:
             return False
         tau = self.guard.limit(torque, self.p, self.omega)
-        if not self._exchange(lambda: self.device.set_torque(tau), now)[0]:
+        if not self._exchange(lambda: self._send(tau), now)[0]:
             return False
         self.applied, self.commanded = tau, torque
         self.last_cmd, self.zero_sent = now, False
@@ -230,10 +244,13 @@ class LegDriver:
         return text
 
     def disarm(self) -> None:
+        was = self.armed
         self.armed, self.applied = False, 0.0
         if self.connected:
             try:
                 self.device.disarm()
+                if was:
+                    self.sent.append((self.wall_ns(), 0.0))  # idle: no torque from here
             except (LinkError, oa.ProtocolError) as exc:
                 self._notice("error", f"disarm: {exc}")
 

@@ -18,7 +18,7 @@ from std_srvs.srv import Trigger
 from hopper_hw import odrive_ascii as oa
 from hopper_hw.driver_core import DriverConfig, LegDriver
 from hopper_hw.motor import LinkError, open_controller
-from hopper_msgs.msg import LegSensors, PlantInfo, TorqueCommand
+from hopper_msgs.msg import AppliedTorque, LegSensors, PlantInfo, TorqueCommand
 from hopper_runtime import codecs as rc
 from hopper_runtime.node import STREAM_QOS, declare, fail, log_at, spin
 from hopper_sim.command_gate import CommandGate
@@ -49,6 +49,8 @@ class Driver(Node):
         self.pub_sensors = self.create_publisher(LegSensors, "/hopper/sensors", STREAM_QOS)
         self.pub_joints = self.create_publisher(JointState, "/joint_states", STREAM_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_applied = self.create_publisher(AppliedTorque, "/hopper/applied_torque",
+                                                 STREAM_QOS)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.pub_info = self.create_publisher(PlantInfo, "/hopper/plant_info", latched)
         self.hot_subscriptions = [self.create_subscription(
@@ -60,14 +62,15 @@ class Driver(Node):
         self.publish_info()
 
     def tick(self) -> None:
-        """Read the encoders, publish the sample (stamped with the system clock)."""
+        """Read the encoders, publish the sample (stamped with the system clock at the middle
+        of the read exchange)."""
         now = time.monotonic()
-        stamp_ns = time.time_ns()  # the encoders are read right after this
         was = self.core.state_name()
         s = self.core.tick(now)
         self.flush_notices(was)
         if s is None:
             return
+        stamp_ns = self.core.read_ns
         hdr = Header(stamp=rc.stamp_from_ns(stamp_ns), frame_id=rc.FRAME_ID)
         self.pub_sensors.publish(LegSensors(
             header=hdr, body_height=s.z, actuator_length=s.p, motor_velocity=s.omega,
@@ -88,6 +91,10 @@ class Driver(Node):
         self.flush_notices(was)
 
     def flush_notices(self, state_before: str) -> None:
+        for ns, tau in self.core.sent:
+            self.pub_applied.publish(AppliedTorque(
+                header=Header(stamp=rc.stamp_from_ns(ns), frame_id=rc.FRAME_ID), torque=tau))
+        self.core.sent.clear()
         for level, text in self.core.notices:
             log_at(self.get_logger(), level, text)
         self.core.notices.clear()

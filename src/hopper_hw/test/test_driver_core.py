@@ -190,3 +190,22 @@ def test_bad_configuration_names_itself():
         DriverConfig(command_timeout=0.0)
     with pytest.raises(ValueError, match=r"torque_limit = 1.78: allowed range is"):
         LegDriver(None, PRM.replace(tau_hat=1.0), DriverConfig())
+
+
+def test_every_torque_written_is_noted_with_its_time_and_a_sample_with_its_read():
+    drv, dev, link, clock = make(command_timeout=0.02)
+    ticks = iter(range(1000, 10**6, 7))
+    drv.wall_ns = lambda: next(ticks)  # a clock that moves 7 ns per reading
+    drv.tick(0.0)
+    assert drv.read_ns == 1003  # the middle of the read: readings 1000 and 1007
+    drv.arm("test", 0.0)
+    assert drv.command(0.8, 0.001, 0.001)
+    assert not drv.command(math.nan, 0.001, 0.001)  # refused: not written, not noted
+    assert [tau for _, tau in drv.sent] == [0.8]
+    clock.t = 0.03
+    drv.tick(clock.t)  # stale: zero torque, written and noted
+    drv.disarm()       # idle: no torque from here on, noted as zero
+    taus = [tau for _, tau in drv.sent]
+    assert taus == [0.8, 0.0, 0.0] and 0.8 in torques_sent(link)
+    times = [ns for ns, _ in drv.sent]
+    assert times == sorted(times) and times[0] > 1007

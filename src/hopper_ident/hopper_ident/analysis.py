@@ -63,13 +63,14 @@ class Run:
     summaries: list[dict]
     params: HopperParams
     plant: str
+    applied: np.ndarray | None = None  # (n, 2) time and torque of every write (hardware)
 
 
 def load(bag: str | Path) -> Run:
     from mcap_ros2.reader import read_ros2_messages
 
     path = find_mcap(Path(bag))
-    sensors, truth, summaries, info = [], [], [], None
+    sensors, truth, summaries, info, applied = [], [], [], None, []
     for m in read_ros2_messages(str(path)):
         topic, msg = m.channel.topic, m.ros_msg
         if topic == "/hopper/sensors":
@@ -87,6 +88,9 @@ def load(bag: str | Path) -> Run:
                 "peak_torque")})
         elif topic == "/hopper/plant_info":
             info = msg
+        elif topic == "/hopper/applied_torque":
+            s = msg.header.stamp
+            applied.append((s.sec + s.nanosec * 1e-9, msg.torque))
     if not sensors:
         raise AnalysisError(f"{bag}: no /hopper/sensors messages: nothing to analyse")
     sensors.sort()
@@ -106,7 +110,8 @@ def load(bag: str | Path) -> Run:
         tr = {"t": b[:, 0], "phase": b[:, 1], "z": b[:, 2], "zdot": b[:, 3], "p": b[:, 4],
               "pdot": b[:, 5]}
     return Run(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5], tr, summaries, params,
-               info.plant if info is not None else "unknown")
+               info.plant if info is not None else "unknown",
+               np.array(sorted(applied)).reshape(-1, 2) if applied else None)
 
 
 def gaps(run: Run) -> np.ndarray:

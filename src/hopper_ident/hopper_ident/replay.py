@@ -56,6 +56,11 @@ class Recording:
     gaps: np.ndarray           # indices k where [t_k, t_k+1] is a gap (a lost sample)
     grid: float                # s, replay step; t is on it, the periods are ``steps`` x grid
     steps: np.ndarray          # periods in grid steps, length n - 1
+    # where the driver recorded when it wrote each torque: the torque as it acted, in pieces
+    # between the sample times and the write times (on the grid), and each sample's piece
+    pieces_t: np.ndarray | None = None     # end time of each piece
+    pieces_u: np.ndarray | None = None     # torque over each piece
+    sample_piece: np.ndarray | None = None  # piece ending at sample k (-1 for sample 0)
 
     @property
     def duration(self) -> float:
@@ -95,9 +100,29 @@ def from_run(run: Run, bag: str) -> Recording:
     if np.any(steps < 1):
         raise ReplayError(f"{bag}: {int(np.sum(steps < 1))} sensor samples closer than {grid} s "
                           "to the one before (duplicated stamps?)")
-    return Recording(bag, run.plant, run.params, t, run.z + zdot * shift,
-                     run.p + run.omega * run.params.r * shift, run.omega,
-                     np.asarray(given[1:], dtype=float), phase, zdot, apexes, lost, grid, steps)
+    rec = Recording(bag, run.plant, run.params, t, run.z + zdot * shift,
+                    run.p + run.omega * run.params.r * shift, run.omega,
+                    np.asarray(given[1:], dtype=float), phase, zdot, apexes, lost, grid, steps)
+    if run.applied is not None and len(run.applied):
+        rec = with_writes(rec, run.t[0], run.applied)
+    return rec
+
+
+def with_writes(rec: Recording, t_first: float, applied: np.ndarray) -> Recording:
+    """The recording with its torque in pieces as it acted: each written torque from its write
+    time on (both put on the grid), zero before the first write."""
+    if not np.all(np.isfinite(applied)):
+        raise ReplayError(f"{rec.source}: the applied torque stream has non-finite values")
+    k_t = np.rint((rec.t - rec.t[0]) / rec.grid).astype(np.int64)
+    k_w = np.rint((applied[:, 0] - t_first) / rec.grid).astype(np.int64)
+    k_w = np.clip(k_w, 0, k_t[-1])
+    ends = np.unique(np.concatenate([k_t, k_w]))
+    # the torque over (ends[j-1], ends[j]]: the last write at or before the piece's start
+    last = np.searchsorted(k_w, ends[:-1], side="right") - 1
+    u = np.where(last >= 0, applied[np.maximum(last, 0), 1], 0.0)
+    return dataclasses.replace(
+        rec, pieces_t=rec.t[0] + ends[1:] * rec.grid, pieces_u=u,
+        sample_piece=np.searchsorted(ends, k_t) - 1)
 
 
 def local_state(rec: Recording, i: int, params: HopperParams) -> State:
@@ -168,7 +193,7 @@ def replay_many(params: Sequence[HopperParams], rec: Recording,
         if res.errors[j] is not None:
             out.append(None)
             continue
-        a = res.samples[j, :i1 - i0 + 1]
+        a = res.samples[j, :i1 - i0 + 1] if plan.take is None else res.samples[j, plan.take[j]]
         out.append(Trace(rec.t[i0:i1 + 1], a[:, 0], a[:, 1], a[:, 2], a[:, 3],
                          a[:, 4].astype(int), a[:, 5]))
     return out
@@ -177,19 +202,23 @@ def replay_many(params: Sequence[HopperParams], rec: Recording,
 @dataclass(frozen=True)
 class Plan:
     """The engine's pieces for replays of some segments: end times and held torques (a first
-    empty piece samples the start), padded to one width, and the start times."""
+    empty piece samples the start), padded to one width, the start times, and which pieces
+    end at the segment's samples (None: every piece does)."""
 
     ends: np.ndarray
     inputs: np.ndarray
     t0: np.ndarray
+    take: list[np.ndarray] | None = None
 
     def repeat(self, k: int) -> Plan:
         """The plan for the same segments k times over, in that order."""
         return Plan(np.tile(self.ends, (k, 1)), np.tile(self.inputs, (k, 1)),
-                    np.tile(self.t0, k))
+                    np.tile(self.t0, k), None if self.take is None else self.take * k)
 
 
 def plan_replays(rec: Recording, segments: Sequence[tuple[int, int]]) -> Plan:
+    if rec.pieces_t is not None:
+        return _plan_pieces(rec, segments)
     n = len(segments)
     width = max(i1 - i0 for i0, i1 in segments) + 1
     ends = np.empty((n, width))
@@ -202,6 +231,27 @@ def plan_replays(rec: Recording, segments: Sequence[tuple[int, int]]) -> Plan:
         inputs[j, 1:m + 1] = rec.u[i0:i1]
         inputs[j, m + 1:] = rec.u[i1 - 1] if m else 0.0
     return Plan(ends, inputs, np.array([rec.t[i0] for i0, _ in segments], dtype=float))
+
+
+def _plan_pieces(rec: Recording, segments: Sequence[tuple[int, int]]) -> Plan:
+    """The plan from the recording's pieces of the torque as it acted."""
+    assert rec.pieces_t is not None and rec.pieces_u is not None
+    assert rec.sample_piece is not None
+    spans = [(int(rec.sample_piece[i0]), int(rec.sample_piece[i1])) for i0, i1 in segments]
+    width = max(j1 - j0 for j0, j1 in spans) + 1
+    n = len(segments)
+    ends = np.empty((n, width))
+    inputs = np.zeros((n, width))
+    take = []
+    for j, ((i0, i1), (j0, j1)) in enumerate(zip(segments, spans)):
+        m = j1 - j0
+        ends[j, 0] = rec.t[i0]
+        ends[j, 1:m + 1] = rec.pieces_t[j0 + 1:j1 + 1]
+        ends[j, m + 1:] = ends[j, m]
+        inputs[j, 1:m + 1] = rec.pieces_u[j0 + 1:j1 + 1]
+        inputs[j, m + 1:] = inputs[j, m]
+        take.append(rec.sample_piece[i0:i1 + 1] - j0)
+    return Plan(ends, inputs, np.array([rec.t[i0] for i0, _ in segments], dtype=float), take)
 
 
 def _clock(rec: Recording, i0: int, i1: int) -> np.ndarray:
@@ -252,7 +302,10 @@ def hop_segments(rec: Recording) -> list[tuple[int, int]]:
     """Apex-to-apex sample ranges (from the drop's first sample if the run starts in flight),
     each holding one stance and no lost sample."""
     starts = [int(a) for a in rec.apexes]
-    if rec.phase[0] == Phase.FLIGHT and (not starts or starts[0] > 0):
+    # a hardware run's drop is left out: the board holds the body until the motor's loop
+    # first closes, so the first samples are not a free flight
+    if (rec.phase[0] == Phase.FLIGHT and (not starts or starts[0] > 0)
+            and rec.plant != "hardware"):
         starts.insert(0, 0)
     segs = []
     for a, b in zip(starts, starts[1:]):
@@ -306,8 +359,8 @@ def torque_lag(rec: Recording, params: HopperParams, segments: list[tuple[int, i
     """The lag to replay with: none for the simulator (its convention is exact by construction;
     a search at wrong parameters would only trade their error for a false lag), the best of
     :func:`input_lag` at the given parameters for anything else."""
-    if rec.plant == "simulation":
-        return 0, {}
+    if rec.plant == "simulation" or rec.pieces_t is not None:
+        return 0, {}  # the writes' own times say when each torque acted
     return input_lag(rec, params, segments)
 
 

@@ -69,3 +69,15 @@ def test_too_few_hops_requested_is_refused():
     run, _ = make_run(TRUE, 2.0)
     with pytest.raises(IdentifyError, match=r"--max-hops = 2: allowed range is \[3, inf\)"):
         identify(from_run(run, "synthetic"), HopperParams(), max_hops=2)
+
+
+def test_the_batched_fit_gives_the_stepwise_fit_bit_for_bit():
+    # every Jacobian of the batched fit is one batch of replays; the reference replays hop by
+    # hop on the single-run simulator and lets scipy take the differences one by one
+    run, _ = make_run(TRUE, 2.4)
+    rec = from_run(run, "synthetic")
+    batched = identify(rec, HopperParams(), ("F_p", "c"), max_hops=3)
+    stepwise = identify(rec, HopperParams(), ("F_p", "c"), max_hops=3, stepwise=True,
+                        workers=1)
+    assert batched.estimate == stepwise.estimate
+    assert (batched.x0 == stepwise.x0).all() and batched.evaluations == stepwise.evaluations

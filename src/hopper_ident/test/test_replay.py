@@ -2,7 +2,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from ident_synth import make_run
+from ident_synth import make_driver_run, make_run
 
 from hopper_ident.compare import compare, match, measured_hops, model_hops, replay_run
 from hopper_ident.replay import (
@@ -12,6 +12,8 @@ from hopper_ident.replay import (
     input_lag,
     local_state,
     replay,
+    replay_many,
+    replay_stepwise,
     require_hops,
     torque_lag,
     with_lag,
@@ -38,6 +40,32 @@ def test_the_recorded_torque_replays_the_run_exactly(recorded):
     late = replay(PRM, with_lag(rec, 1), 0, len(rec.t) - 1, State.from_array(truth[0]),
                   Phase.FLIGHT)
     assert np.max(np.abs(late.z - truth[:, 0])) > 1e-4
+
+
+def test_the_batch_replay_is_the_single_run_replay_bit_for_bit(recorded):
+    rec, _ = recorded
+    segs = hop_segments(rec)
+    starts = [local_state(rec, a, PRM) for a, _ in segs]
+    batch = replay_many([PRM] * len(segs), rec, segs, starts)
+    assert len(segs) >= 4
+    for (a, b), x0, tr in zip(segs, starts, batch):
+        ref = replay_stepwise(PRM, rec, a, b, x0)
+        for k in ("z", "zdot", "p", "pdot", "phase", "tau"):
+            assert np.array_equal(getattr(tr, k), getattr(ref, k)), k
+
+
+def test_a_driver_run_replays_with_each_torque_from_the_time_it_was_written():
+    run, truth = make_driver_run(PRM, 1.5)
+    rec = from_run(run, "driver")
+    assert rec.pieces_t is not None and torque_lag(rec, PRM, hop_segments(rec))[0] == 0
+    tr = replay(PRM, rec, 0, len(rec.t) - 1, State.from_array(truth[0]), Phase.FLIGHT)
+    np.testing.assert_allclose(tr.z, truth[:, 0], atol=1e-9)
+    np.testing.assert_allclose(tr.p, truth[:, 2], atol=1e-9)
+    # the samples' own convention (the torque they report over the period that ends there)
+    # is 0.4 ms off at every switch
+    blind = from_run(dataclasses.replace(run, applied=None), "driver")
+    off = replay(PRM, blind, 0, len(rec.t) - 1, State.from_array(truth[0]), Phase.FLIGHT)
+    assert np.max(np.abs(off.z - truth[:, 0])) > 1e-5
 
 
 def test_the_lag_search_finds_no_lag_in_a_simulator_run(recorded):

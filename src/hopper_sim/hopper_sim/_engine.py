@@ -487,9 +487,22 @@ def _consistent(A_: np.ndarray, HZ: np.ndarray, HP: np.ndarray, KEY: np.ndarray,
 
 @njit(cache=True)
 def select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
+           y: np.ndarray, h: float) -> int:
+    """The mode consistent at y (ties looked ahead), built if new; negative: a status (-2 too
+    stiff). A store that is full is emptied and filled anew (a long replay of recorded torques
+    can visit more modes than it holds; the modes built again are the same)."""
+    m = _select(st, prm, law, pv, phase, y, h)
+    if m == -1:
+        st[0][:] = -1   # no mode is built
+        st[13][0] = 0   # none counted
+        m = _select(st, prm, law, pv, phase, y, h)
+    return m
+
+
+@njit(cache=True)
+def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
             y: np.ndarray, h: float) -> int:
-    """The mode consistent at y (ties looked ahead), built if new; negative: a status (-1 too
-    many modes, -2 too stiff)."""
+    """:func:`select` in a store with room (-1: it is full)."""
     slot, A_, HZ, HP, KEY = st[0], st[1], st[6], st[7], st[12]
     fz_mag, fp_mag = _friction(prm, phase)
     z, zd, p, pd = y[0], y[1], y[2], y[3]

@@ -108,3 +108,22 @@ def test_per_hop_motor_energy_is_the_work_between_touchdown_and_liftoff():
             assert r.t_touchdown == pytest.approx(td[i, 0], abs=1e-9)
             assert r.motor_energy == pytest.approx(lo[i, 6] - td[i, 6], rel=1e-9, abs=1e-9)
             assert r.stance_duration == pytest.approx(lo[i, 0] - td[i, 0], abs=1e-9)
+
+
+def test_modes_kept_between_calls_and_a_stop_at_a_touchdown_change_nothing_else():
+    from hopper_sim.batch import ModeCache
+
+    prm = HopperParams()
+    laws = [TorqueLaw.paper(prm, tb, 80.0, 10.0, p_ref=prm.p_min) for tb in (1.0, 1.2, 1.4)]
+    x0 = [State(0.7, 0.0, prm.p_min, 0.0)] * 3
+    fresh = simulate_batch([prm] * 3, laws, x0, 4.0)
+    modes = ModeCache()
+    for _ in range(2):  # the second call finds every mode built
+        kept = simulate_batch([prm] * 3, laws, x0, 4.0, modes=modes)
+        for a, b in zip(fresh.events, kept.events):
+            assert np.array_equal(a, b)
+    third = simulate_batch([prm] * 3, laws, x0, 4.0, stop_hops=3, modes=modes)
+    for i in range(3):
+        td = fresh.of_kind(i, "touchdown")
+        assert third.hops[i] == 3 and np.array_equal(third.events[i][-1], td[2])
+        assert np.array_equal(third.final[i], td[2, 2:6])  # it ended there

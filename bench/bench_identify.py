@@ -19,11 +19,11 @@ from pathlib import Path
 import numba
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "hopper_ident" / "test"))
-from ident_synth import make_run  # noqa: E402
+from ident_synth import make_run
 
-from hopper_ident.identify import DEFAULT_FIT, identify  # noqa: E402
-from hopper_ident.replay import from_run  # noqa: E402
-from hopper_sim.params import HopperParams  # noqa: E402
+from hopper_ident.identify import DEFAULT_FIT, identify
+from hopper_ident.replay import from_run
+from hopper_sim.params import HopperParams
 
 TARGET = 20.0
 TRUE = HopperParams(F_p=3.5, F_z=2.5, F_a=1.0, c=8.0)

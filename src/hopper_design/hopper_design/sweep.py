@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from hopper_sim._engine import EVENT_NAMES
-from hopper_sim.batch import ModeCache, sample_batch, simulate_batch
+from hopper_sim.batch import ModeCache, sample_batch, simulate_batch, use_cores
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw
 from hopper_sim.law_config import LawConfig
 from hopper_sim.model import ModelError, Phase, State
@@ -80,7 +80,7 @@ class Grid(Sequence):
     def __len__(self) -> int:
         return int(np.prod(self.shape))
 
-    def __getitem__(self, i):  # type: ignore[override]
+    def __getitem__(self, i):
         if isinstance(i, slice):
             return [self[j] for j in range(*i.indices(len(self)))]
         if not -len(self) <= i < len(self):
@@ -452,10 +452,7 @@ def run(points: Grid, out: Path, base: HopperParams, gains: LawConfig, drop: flo
         if scheduler is not None:
             _on_dask(scheduler, jobs, keep, base, gains, drop, duration)
         else:
-            if workers is not None:
-                import numba
-
-                numba.set_num_threads(max(1, min(workers, numba.config.NUMBA_NUM_THREADS)))
+            use_cores(workers)
             for job in jobs:
                 keep(evaluate_batch(job, base, gains, drop, duration))
     return summary

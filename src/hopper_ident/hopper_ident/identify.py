@@ -21,7 +21,6 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
@@ -38,6 +37,7 @@ from hopper_ident.replay import (
     torque_lag,
     with_lag,
 )
+from hopper_sim.batch import use_cores
 from hopper_sim.model import ModelError, State
 from hopper_sim.params import MODEL_KEYS, HopperParams, ParameterError
 
@@ -227,12 +227,11 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
     sparsity[:, :ng] = 1
     for j in range(len(segs)):
         sparsity[offsets[j]:offsets[j + 1], ng + 4 * j:ng + 4 * j + 4] = 1
-    if stepwise:
-        workers = workers if workers is not None else min(os.cpu_count() or 1, 4)
-    elif workers is not None:
-        numba.set_num_threads(max(1, min(workers, numba.config.NUMBA_NUM_THREADS)))
-    pool = (ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(ev,))
-            if stepwise and workers is not None and workers > 1 else None)
+    procs = workers if workers is not None else min(os.cpu_count() or 1, 4)
+    if not stepwise:
+        use_cores(workers)
+    pool = (ProcessPoolExecutor(procs, initializer=_init_worker, initargs=(ev,))
+            if stepwise and procs > 1 else None)
     calls = [0]
 
     def count(k: int) -> None:
@@ -249,7 +248,7 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
         if pool is None:
             parts = [ev.segment_residuals(theta, j) for j in range(len(segs))]
         else:
-            chunks = [list(range(len(segs)))[w::workers] for w in range(workers)]
+            chunks = [list(range(len(segs)))[w::procs] for w in range(procs)]
             done = pool.map(_chunk, [(theta, ev.sigma, c) for c in chunks])
             parts = [np.empty(0)] * len(segs)
             for c, res in zip(chunks, done):

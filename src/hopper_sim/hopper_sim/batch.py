@@ -62,6 +62,13 @@ class BatchResult:
         return self.of_kind(i, "apex")[:, 2]
 
 
+def use_cores(n: int | None) -> None:
+    """Run the engine's batches on ``n`` threads (None: all the cores numba found)."""
+    if n is not None:
+        most = int(getattr(numba.config, "NUMBA_NUM_THREADS", 1))
+        numba.set_num_threads(max(1, min(n, most)))
+
+
 class ModeCache:
     """The engine's stores of built modes, kept from one batch call to the next: a stage of a
     search that runs the same robots and laws again (a sweep's cycle search, its return-time
@@ -187,7 +194,7 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
                 firsts.append(k)
                 size = 1
         rows = todo[order]
-        group_keys = []
+        group_keys: list[tuple[bytes, int]] = []
         for k in range(len(firsts)):  # a robot and law split over several groups: a store each
             same = k and keys[order[firsts[k]]] == keys[order[firsts[k - 1]]]
             part = group_keys[-1][1] + 1 if same else 0
@@ -213,4 +220,4 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
 
 
 __all__ = ["BatchResult", "EVENT_NAMES", "ModeCache", "param_vector", "sample_batch",
-           "simulate_batch"]
+           "simulate_batch", "use_cores"]

@@ -213,13 +213,15 @@ def find_cycles(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], guess
                     jac[:, j] = ((pw[plus] - pw[k0]) / h if minus < 0
                                  else (pw[plus] - pw[minus]) / (2 * h))
                 jacs[i] = jac
+            jac_i = jacs[i]
+            assert jac_i is not None  # computed this round or kept from an earlier one
             if converged[i]:
-                results[i] = CycleResult(w[i].copy(), np.linalg.eigvals(jacs[i]), jacs[i],
+                results[i] = CycleResult(w[i].copy(), np.linalg.eigvals(jac_i), jac_i,
                                          float(apex[k0]), float(np.max(np.abs(f))), int(its[i]))
                 continue
             its[i] += 1
             try:
-                dw = np.linalg.solve(jacs[i] - np.eye(3), -f)
+                dw = np.linalg.solve(jac_i - np.eye(3), -f)
             except np.linalg.LinAlgError:
                 results[i] = NoCycleError("the return map's Jacobian minus the identity is "
                                           f"singular at {w[i].tolist()}")

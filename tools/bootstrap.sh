@@ -37,9 +37,12 @@ if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
       >log/colcon-build.txt 2>&1 ) || { mkdir -p log; tail -n 40 log/colcon-build.txt >&2;
         log "colcon build failed (full log: log/colcon-build.txt)"; exit 1; }
   log "compiling the simulation engine (once per build, about a minute)"
+  # the single-run and the batch entry points, one process each (two cores: half the wait)
   # shellcheck disable=SC1091
   ( source .venv/bin/activate; set +u; source install/setup.bash; set -u
-    python -c "from hopper_sim.hybrid import warm_up; warm_up()" ) >>log/colcon-build.txt 2>&1 \
+    python -c "from hopper_sim.hybrid import warm_up; warm_up()" & single=$!
+    python -c "from hopper_sim.batch import warm_up; warm_up()" & batch=$!
+    rc=0; wait "$single" || rc=1; wait "$batch" || rc=1; exit "$rc" ) >>log/colcon-build.txt 2>&1 \
     || { tail -n 20 log/colcon-build.txt >&2; log "engine compilation failed"; exit 1; }
   echo "$src_hash" > install/.hopper-src
 fi

@@ -219,5 +219,13 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
     return BatchResult(events, final, final_phase, work, hops, errors, samples)
 
 
+def warm_up() -> None:
+    """Compile the engine's batch entry into numba's cache beside the installed module (the
+    set-up does it after a build, so that a first sweep, replay or fit does not)."""
+    prm = HopperParams()
+    sample_batch([prm], [TorqueLaw.held()], [State(0.7, 0.0, prm.p_min, 0.0)],
+                 np.array([[0.001, 0.002]]), np.array([[0.5, 0.4]]), reselect=True)
+
+
 __all__ = ["BatchResult", "EVENT_NAMES", "ModeCache", "param_vector", "sample_batch",
-           "simulate_batch", "use_cores"]
+           "simulate_batch", "use_cores", "warm_up"]

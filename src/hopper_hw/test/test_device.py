@@ -48,6 +48,17 @@ def test_torque_acts_only_in_closed_loop_and_the_body_is_held_until_then():
     assert dev.sim.state.z < 0.70  # let go: falling
 
 
+def test_a_reading_is_of_the_state_when_its_line_is_handled_and_a_torque_acts_from_its_line():
+    dev = armed_device()
+    ask(dev, "u 0", 0.0)
+    ask(dev, "c 0 0.5", 0.0123)  # between two whole milliseconds
+    assert dev.sim.t == pytest.approx(0.0123, abs=1e-12) and dev.torque_output() == 0.5
+    ask(dev, "u 0", 0.0126)
+    pos, _ = (float(v) for v in ask(dev, "f 1", 0.01287, with_checksum=False).split())
+    assert dev.sim.t == pytest.approx(0.01287, abs=1e-12)  # the model is where the line is
+    assert pos == pytest.approx(dev.sim.state.z / 0.2048, abs=1 / 8192)
+
+
 def test_watchdog_expiry_sets_its_error_and_idles_the_axis():
     dev = armed_device()
     for k in range(5):  # fed every 20 ms: stays armed

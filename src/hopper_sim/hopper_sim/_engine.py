@@ -954,17 +954,18 @@ def run_pieces(st, pv: np.ndarray, prm: np.ndarray, law: np.ndarray, y0: np.ndar
 
 
 @njit(cache=True, parallel=True)
-def run_batch(stores, prms: np.ndarray, laws: np.ndarray, starts: np.ndarray, y0s: np.ndarray,
+def run_batch(stores, slots: np.ndarray, prms: np.ndarray, laws: np.ndarray, starts: np.ndarray,
+              y0s: np.ndarray,
               phases: np.ndarray, t0s: np.ndarray, inputs: np.ndarray, ends: np.ndarray,
               reselect: bool, h: float, ev: np.ndarray, n_ev: np.ndarray, status: np.ndarray,
               y_end: np.ndarray, phase_end: np.ndarray, work: np.ndarray, hops: np.ndarray,
               samples: np.ndarray, stop_hops: int) -> None:
     """run_pieces for every set i, in parallel over the machine's cores by group: the sets
     ``starts[g]`` to ``starts[g + 1] - 1`` share the robot ``prms[g]`` and law ``laws[g]``,
-    and with them the modes built, in the store ``stores[g]`` (a typed list; no two groups
-    may share one: they run at once)."""
+    and with them the modes built, in the store ``stores[slots[g]]`` (a typed list; no two
+    groups may share one: they run at once)."""
     for g in prange(prms.shape[0]):
-        st = stores[np.int64(g)]  # prange counts unsigned; the list takes a signed index
+        st = stores[slots[g]]
         pv = pieces(prms[g], laws[g])
         for i in range(starts[g], starts[g + 1]):
             s, n, y, ph, w, hp = run_pieces(st, pv, prms[g], laws[g], y0s[i], phases[i], t0s[i],

@@ -77,17 +77,20 @@ class ModeCache:
 
     def __init__(self) -> None:
         self._slots: dict[tuple[bytes, int], int] = {}
-        self._all: list = []
+        self.stores = List()  # the engine's typed list, grown as slots are added
 
-    def stores(self, keys: list[tuple[bytes, int]]):
-        """A typed list of the stores of these slots (new ones where not built yet)."""
-        out = List()
-        for k in keys:
+    def __len__(self) -> int:
+        return len(self._slots)
+
+    def slots(self, keys: list[tuple[bytes, int]]) -> np.ndarray:
+        """The stores' indices for these slots (new stores where not built yet)."""
+        out = np.empty(len(keys), dtype=np.int64)
+        for j, k in enumerate(keys):
             i = self._slots.get(k)
             if i is None:
-                i = self._slots[k] = len(self._all)
-                self._all.append(kb.new_store(False))
-            out.append(self._all[i])
+                i = self._slots[k] = len(self._slots)
+                self.stores.append(kb.new_store(False))
+            out[j] = i
         return out
 
 
@@ -199,8 +202,8 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
             same = k and keys[order[firsts[k]]] == keys[order[firsts[k - 1]]]
             part = group_keys[-1][1] + 1 if same else 0
             group_keys.append((keys[order[firsts[k]]], part))
-        stores = (modes if modes is not None else ModeCache()).stores(group_keys)
-        kb.run_batch(stores, prms[rows[firsts]], law_arr[rows[firsts]], np.array([*firsts, m]),
+        cache = modes if modes is not None else ModeCache()
+        kb.run_batch(cache.stores, cache.slots(group_keys), prms[rows[firsts]], law_arr[rows[firsts]], np.array([*firsts, m]),
                      y0[rows], ph0[rows], t0[rows], inputs[rows], ends[rows], reselect,
                      HybridSimulator.max_step, ev, n_ev, status, y_end, ph_end, w, hp, smp,
                      stop_hops)

@@ -294,6 +294,15 @@ def evaluate_batch(points: list[dict[str, float]], base: HopperParams, gains: La
             for prm, g in zip(prms, gs)]
     drops = [State(max(drop, prm.l0 + 1e-3), 0.0, prm.p_min, 0.0) for prm in prms]
     modes = ModeCache()  # every stage runs the same robots and laws: modes built once
+    try:
+        return _evaluate_stages(rows, ok, prms, gs, laws, drops, duration, modes)
+    finally:
+        modes.release()
+
+
+def _evaluate_stages(rows: list[dict], ok: list[int], prms: list[HopperParams],
+                     gs: list[LawConfig], laws: list[TorqueLaw], drops: list[State],
+                     duration: float, modes: ModeCache) -> list[dict]:
     settle = simulate_batch(prms, laws, drops, duration, strict=False, modes=modes)
     lift = np.full((len(ok), 2), np.nan)
     guess = np.full((len(ok), 3), np.nan)
@@ -340,7 +349,7 @@ def evaluate_batch(points: list[dict[str, float]], base: HopperParams, gains: La
     return rows
 
 
-CHUNK = 128  # points per batch (and per Dask task)
+CHUNK = 64  # points per batch (and per Dask task)
 
 
 @dataclass

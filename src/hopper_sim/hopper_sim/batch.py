@@ -69,11 +69,19 @@ def use_cores(n: int | None) -> None:
         numba.set_num_threads(max(1, min(n, most)))
 
 
+FREE_STORES = 256  # emptied stores kept for reuse (about 1.7 MB touched each)
+_free: list = []
+
+
 class ModeCache:
     """The engine's stores of built modes, kept from one batch call to the next: a stage of a
     search that runs the same robots and laws again (a sweep's cycle search, its return-time
-    search) then builds no mode twice. One store per (robot and law, part) slot; a store is
-    about 10 MB of address space, of which only the modes built are touched."""
+    search) then builds no mode twice. One store per (robot and law, part) slot.
+
+    :meth:`release` empties the stores and keeps them for the next cache: a store is about
+    10 MB of address space, of which the modes built touch a few MB, and allocating them anew
+    for every chunk of a long sweep let the C heap grow (the freed blocks were not given back
+    to the system)."""
 
     def __init__(self) -> None:
         self._slots: dict[tuple[bytes, int], int] = {}
@@ -89,9 +97,19 @@ class ModeCache:
             i = self._slots.get(k)
             if i is None:
                 i = self._slots[k] = len(self._slots)
-                self.stores.append(kb.new_store(False))
+                self.stores.append(_free.pop() if _free else kb.new_store(False))
             out[j] = i
         return out
+
+    def release(self) -> None:
+        """Empty the stores and keep them for reuse; the cache is empty afterwards."""
+        for st in self.stores:
+            if len(_free) < FREE_STORES:
+                st[0][:] = -1  # no mode is built
+                st[13][0] = 0  # none counted
+                _free.append(st)
+        self._slots.clear()
+        self.stores = List()
 
 
 def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
@@ -175,6 +193,7 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
     work = np.zeros(n)
     hops = np.zeros(n, dtype=np.int64)
     samples = np.full((n, ends.shape[1], 6), np.nan)
+    cache = modes if modes is not None else ModeCache()
     while len(todo):
         m = len(todo)
         ev = np.zeros((m, cap, kb.EV_COLS))
@@ -202,11 +221,11 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
             same = k and keys[order[firsts[k]]] == keys[order[firsts[k - 1]]]
             part = group_keys[-1][1] + 1 if same else 0
             group_keys.append((keys[order[firsts[k]]], part))
-        cache = modes if modes is not None else ModeCache()
-        kb.run_batch(cache.stores, cache.slots(group_keys), prms[rows[firsts]], law_arr[rows[firsts]], np.array([*firsts, m]),
-                     y0[rows], ph0[rows], t0[rows], inputs[rows], ends[rows], reselect,
-                     HybridSimulator.max_step, ev, n_ev, status, y_end, ph_end, w, hp, smp,
-                     stop_hops)
+        slots = cache.slots(group_keys)
+        kb.run_batch(cache.stores, slots, prms[rows[firsts]], law_arr[rows[firsts]],
+                     np.array([*firsts, m]), y0[rows], ph0[rows], t0[rows], inputs[rows],
+                     ends[rows], reselect, HybridSimulator.max_step, ev, n_ev, status, y_end,
+                     ph_end, w, hp, smp, stop_hops)
         todo = rows
         for j, i in enumerate(todo.tolist()):
             if status[j] not in (0, 4):
@@ -219,6 +238,8 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
                 samples[i] = smp[j]
         todo = todo[status == 4]  # the event buffer was too small: again with a larger one
         cap *= 4
+    if modes is None:
+        cache.release()
     return BatchResult(events, final, final_phase, work, hops, errors, samples)
 
 

@@ -8,13 +8,31 @@ the model). Axis 1 carries no motor: its encoder reports the body height, ``z / 
 turns (both encoders count from zero at z = 0 and p = 0, as after homing).
 
 The body hangs at the drop height, held, until axis 0 first enters closed loop; then it is let
-go (every run starts with the same drop). Device behaviour modelled: the watchdog
-(``config.enable_watchdog``, ``config.watchdog_timeout``) expiring in closed loop sets
-``AXIS_ERROR_WATCHDOG_TIMER_EXPIRED`` and drops the axis to idle; a non-finite torque setpoint
-disarms with ``AXIS_ERROR_CONTROLLER_FAILED`` and
-``CONTROLLER_ERROR_INVALID_INPUT_MODE`` (the emulator's choice of code: the firmware's own
-reaction to NaN is not documented); requesting closed loop while an error is set is refused
-(``AXIS_ERROR_INVALID_STATE``); ``sc`` clears every error.
+go (every run starts with the same drop).
+
+Firmware behaviour modelled, as ODrive fw-v0.5.6 has it (``Firmware/`` of
+odriverobotics/ODrive at that tag; the lines are cited where each is modelled):
+
+- the watchdog is checked every control tick for every axis, in every state, once
+  ``config.enable_watchdog`` is set (MotorControl/main.cpp:410-420); its counter is set by a
+  feed from the timeout of that moment (MotorControl/axis.cpp:166, axis.hpp:163) and the boot
+  feed (axis.cpp:80) ran with the default timeout 0, so a watchdog enabled and never fed is
+  expired: ``AXIS_ERROR_WATCHDOG_TIMER_EXPIRED`` latches, in idle too. ``c`` (ascii_protocol.cpp
+  :207) and ``u`` (:391) feed it, and so does entering closed loop (axis.cpp:577); ``f``
+  (:275), ``r``, ``w`` and ``sc`` do not;
+- a requested state is taken up by the axis's state machine on its next 1 ms poll
+  (axis.cpp:447-450 idles with ``osDelay(1)``), not when ``requested_state`` is written; it
+  reads 0 once taken (axis.cpp:485), and taking it clears ``INVALID_STATE`` (:487). Closed
+  loop needs a calibrated motor and an encoder direction, else ``INVALID_STATE`` and idle
+  (:575, :586-597); an axis with a latched error enters and drops back to idle on the next
+  tick (its checks fail: main.cpp:417-419);
+- ``sc`` clears every error (ascii_protocol.cpp:336).
+
+The emulator's own choices: a non-finite torque setpoint disarms with
+``AXIS_ERROR_CONTROLLER_FAILED`` and ``CONTROLLER_ERROR_INVALID_INPUT_MODE`` (the firmware's
+reaction to NaN is not documented); only closed loop and idle can be requested (the
+calibration sequences are not emulated: ``--uncalibrated`` makes a board that refuses closed
+loop).
 """
 
 from __future__ import annotations
@@ -41,7 +59,14 @@ class AxisState:
     motor_error: int = 0
     encoder_error: int = 0
     controller_error: int = 0
-    last_feed: float = 0.0
+    feed_deadline: float = 0.0   # s: the watchdog counter reaches zero here (boot: expired)
+    requested_state: int = 0     # taken up by the next poll of the state machine
+    requested_at: float = 0.0
+    motor_calibrated: bool = True
+    encoder_direction: int = 1   # 0: not calibrated
+
+    def feed(self, now: float) -> None:
+        self.feed_deadline = now + max(self.watchdog_timeout, 0.0)
 
 
 @dataclass
@@ -50,6 +75,8 @@ class DeviceConfig:
     body_m_per_turn: float = 0.2048  # m of body height per turn of axis 1 (8192 cpr: 25 um)
     drop_height: float = 0.70      # m, z at power-up (body held, then let go)
     vbus: float = 24.0             # V, reported only
+    firmware: tuple[int, int, int] = (0, 5, 6)  # reported in fw_version_*
+    calibrated: bool = True        # motor calibrated and encoder direction found
 
 
 @dataclass
@@ -61,7 +88,10 @@ class Device:
     def __post_init__(self) -> None:
         from hopper_sim.hybrid import HybridSimulator  # compiled kernel: only here
 
-        self.axes = [AxisState(torque_lim=self.params.tau_hat), AxisState()]
+        cal = self.config.calibrated
+        self.axes = [AxisState(torque_lim=self.params.tau_hat, motor_calibrated=cal,
+                               encoder_direction=int(cal), feed_deadline=self.t0),
+                     AxisState(motor_calibrated=False, feed_deadline=self.t0)]
         self.sim = HybridSimulator(self.params)
         # one step before serving: the compiled kernel loads now, not in the first hop
         self.sim.reset(State(self.config.drop_height, 0.0, self.params.p_min, 0.0))
@@ -88,10 +118,18 @@ class Device:
         last, shorter one, so that an encoder reading is of the state at ``now`` and a torque
         acts from the moment its line is handled, as on the board, whose current loop and
         encoder run at 8 kHz and more (the exact model has no step of its own)."""
-        if self.held:
-            self.t_phys = now
-            self._check_watchdogs(now)
-            return
+        if self.held:  # the model waits; the state machine's polls go on
+            a = self.axes[0]
+            poll = (math.floor(a.requested_at * 1e3) + 1) * 1e-3 if a.requested_state else now
+            self.t_phys = min(poll, now)
+            self._check_watchdogs(self.t_phys)
+            self._poll_states(self.t_phys)
+            if self.held:
+                self.t_phys = now
+                self._check_watchdogs(now)
+                self._poll_states(now)
+                return
+            # let go at the poll that closed the loop: the model runs from there
         if now - self.t_phys > max_steps * PHYSICS_DT:
             # the host stalled: do not replay seconds of physics at once
             self.t_phys = now - max_steps * PHYSICS_DT
@@ -99,22 +137,46 @@ class Device:
             dt = min(PHYSICS_DT, now - self.t_phys)
             self.t_phys += dt
             self._check_watchdogs(self.t_phys)
+            self._poll_states(self.t_phys)
             self.sim.set_input(self.torque_output())
             self.sim.advance(dt)
 
     def excuse(self, stall: float) -> None:
-        """The emulator itself did not run for ``stall`` seconds: move the watchdogs' last
-        feeds on by that much, so that a stall of the host is not blamed on the driver."""
+        """The emulator itself did not run for ``stall`` seconds: move the watchdogs'
+        deadlines on by that much, so that a stall of the host is not blamed on the driver."""
         for a in self.axes:
-            a.last_feed += stall
+            a.feed_deadline += stall
 
     def _check_watchdogs(self, now: float) -> None:
+        """The control tick's checks (main.cpp:410-420): an enabled watchdog whose counter ran
+        out latches its error in any state; an axis with an error is disarmed (idle)."""
         for a in self.axes:
-            if (a.enable_watchdog and a.current_state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL
-                    and a.watchdog_timeout > 0 and now - a.last_feed > a.watchdog_timeout):
+            if a.enable_watchdog and now > a.feed_deadline:
+                if not a.error & oa.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED:
+                    self.counts["watchdog_expired"] += 1
                 a.error |= oa.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
+            if a.error and a.current_state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL:
                 a.current_state = oa.AXIS_STATE_IDLE
-                self.counts["watchdog_expired"] += 1
+
+    def _poll_states(self, now: float) -> None:
+        """The state machine's poll (axis.cpp:454-600), once a millisecond."""
+        for a in self.axes:
+            if not a.requested_state or math.floor(now * 1e3) <= math.floor(a.requested_at * 1e3):
+                continue
+            state, a.requested_state = a.requested_state, 0
+            a.error &= ~oa.AXIS_ERROR_INVALID_STATE
+            if state == oa.AXIS_STATE_IDLE:
+                a.current_state = oa.AXIS_STATE_IDLE
+            elif (state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL and a.motor_calibrated
+                    and a.encoder_direction != 0):
+                a.feed(now)  # axis.cpp:577
+                a.current_state = oa.AXIS_STATE_CLOSED_LOOP_CONTROL
+                if a is self.axes[0] and not a.error:
+                    self.held = False
+                self._check_watchdogs(now)  # a latched error: back to idle on this tick
+            else:
+                a.error |= oa.AXIS_ERROR_INVALID_STATE
+                a.current_state = oa.AXIS_STATE_IDLE
 
     # encoders -----------------------------------------------------------------------------------
     def _quantise(self, turns: float) -> float:
@@ -179,10 +241,10 @@ class Device:
             axis = self._axis(words[1])
             if isinstance(axis, str):
                 return axis
-            if cmd == "f":
+            if cmd == "f":  # does not feed the watchdog (ascii_protocol.cpp:275-289)
                 pos, vel = self.feedback(int(words[1]))
                 return f"{pos:f} {vel:f}"
-            axis.last_feed = now
+            axis.feed(now)  # c and u feed the watchdog (ascii_protocol.cpp:219, :399)
             if cmd == "c":
                 try:
                     tau = float(words[2])
@@ -209,7 +271,10 @@ class Device:
         return "unknown command"
 
     _FIELDS = {"current_state": ("current_state", int, False),
-               "requested_state": ("current_state", int, True),
+               "requested_state": ("requested_state", int, True),
+               "motor.is_calibrated": ("motor_calibrated", bool, False),
+               "encoder.is_ready": ("motor_calibrated", bool, False),
+               "encoder.config.direction": ("encoder_direction", int, False),
                "error": ("error", int, True),
                "motor.error": ("motor_error", int, True),
                "encoder.error": ("encoder_error", int, True),
@@ -224,7 +289,8 @@ class Device:
         if name == "vbus_voltage":
             return oa.format_value(self.config.vbus) if value is None else "not implemented"
         if name in ("fw_version_major", "fw_version_minor", "fw_version_revision"):
-            v = {"fw_version_major": 0, "fw_version_minor": 5, "fw_version_revision": 4}[name]
+            v = self.config.firmware[("fw_version_major", "fw_version_minor",
+                                      "fw_version_revision").index(name)]
             return oa.format_value(v) if value is None else "not implemented"
         head, _, rest = name.partition(".")
         if head not in ("axis0", "axis1"):
@@ -258,15 +324,5 @@ class Device:
         return None
 
     def _request_state(self, a: AxisState, state: int, now: float) -> None:
-        if state == oa.AXIS_STATE_IDLE:
-            a.current_state = oa.AXIS_STATE_IDLE
-        elif state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL:
-            # identity (AxisState compares by value); axis 1 has no motor to close a loop on
-            if a.error or a is not self.axes[0]:
-                a.error |= oa.AXIS_ERROR_INVALID_STATE
-                return
-            a.current_state = oa.AXIS_STATE_CLOSED_LOOP_CONTROL
-            a.last_feed = now
-            self.held = False
-        else:
-            a.error |= oa.AXIS_ERROR_INVALID_STATE
+        """Written now, taken up by the state machine's next poll (:meth:`_poll_states`)."""
+        a.requested_state, a.requested_at = state, now

@@ -87,6 +87,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--unplug-at", type=float, default=None, help="close the pty at T [s]")
     ap.add_argument("--replug-after", type=float, default=None,
                     help="after an unplug, open a new pty S seconds later")
+    ap.add_argument("--firmware", default="0.5.6",
+                    help="the firmware the board reports and models (0.5.6 only so far)")
+    ap.add_argument("--uncalibrated", action="store_true",
+                    help="a board whose motor and encoder are not calibrated: it refuses "
+                         "closed loop with INVALID_STATE")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--duration", type=float, default=None, help="exit after this long [s]")
     ap.add_argument("--rt-priority", type=int, default=0,
@@ -101,6 +106,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
             ap.error(f"--{name} = {getattr(args, name)}: allowed range is [0, 1]")
     if args.latency < 0:
         ap.error(f"--latency = {args.latency}: allowed range is [0, inf) s")
+    if args.firmware != "0.5.6":
+        ap.error(f"--firmware = {args.firmware}: allowed: 0.5.6 (the behaviour modelled, "
+                 "read from that release's source)")
     return args
 
 
@@ -121,7 +129,10 @@ def serve(args: argparse.Namespace) -> int:
                                                                  DeviceConfig.drop_height))
     else:
         params, drop = HopperParams(), DeviceConfig.drop_height
-    device = Device(params, DeviceConfig(drop_height=drop), t0=0.0)
+    firmware = tuple(int(v) for v in args.firmware.split("."))
+    device = Device(params, DeviceConfig(drop_height=drop, calibrated=not args.uncalibrated,
+                                         firmware=(firmware[0], firmware[1], firmware[2])),
+                    t0=0.0)
     clock = DeviceClock(device)
     rng = random.Random(args.seed)
     link = Path(args.link) if args.link else None

@@ -43,12 +43,13 @@ class MotorController(ABC):
 
     @abstractmethod
     def configure(self, torque_limit: float, watchdog_timeout: float) -> None:
-        """Torque control, the device's torque limit [Nm], its watchdog [s] enabled."""
+        """Check the firmware, then torque control, the device's torque limit [Nm] and its
+        watchdog's timeout [s], the watchdog left disabled (nothing feeds it yet)."""
 
     @abstractmethod
     def arm(self) -> dict:
-        """Clear errors and enter closed-loop torque control; returns the errors cleared.
-        Raises ProtocolError when the device refuses."""
+        """Enter closed-loop torque control with the watchdog enabled; returns the errors
+        cleared. Raises ProtocolError, with the reason, when the device refuses."""
 
     @abstractmethod
     def disarm(self) -> None: ...
@@ -196,27 +197,61 @@ class ODriveAscii(MotorController):
     def close(self) -> None:
         self.link.close()
 
+    SUPPORTED = ((0, 5, 3), (0, 5, 6))  # firmware versions this ASCII map is written for
+    ARM_TIMEOUT = 0.2  # s: the closed-loop request is taken up on the device's next poll
+
+    def firmware(self) -> tuple[int, int, int]:
+        major, minor, rev = (oa.parse_int(r) for r in self.query_many(
+            [f"r fw_version_{k}" for k in ("major", "minor", "revision")]))
+        return major, minor, rev
+
     def configure(self, torque_limit: float, watchdog_timeout: float) -> None:
+        fw = self.firmware()
+        lo, hi = self.SUPPORTED
+        if not lo <= fw <= hi:
+            raise oa.ProtocolError(
+                f"firmware {'.'.join(map(str, fw))} is not supported: this driver speaks the "
+                f"ASCII protocol of {'.'.join(map(str, lo))} to {'.'.join(map(str, hi))}")
         self.write_property("axis0.controller.config.control_mode",
                             oa.CONTROL_MODE_TORQUE_CONTROL)
         self.write_property("axis0.motor.config.torque_lim", float(torque_limit))
         self.write_property("axis0.config.watchdog_timeout", float(watchdog_timeout))
-        self.write_property("axis0.config.enable_watchdog", True)
+        # an enabled watchdog that nothing feeds expires, in idle too: enabled only to arm
+        self.write_property("axis0.config.enable_watchdog", False)
 
     def arm(self) -> dict:
+        """Check calibration; feed the watchdog, enable it, clear the errors, request closed
+        loop, then poll ``current_state`` (feeding) until the device's state machine has
+        taken the request up, or ``ARM_TIMEOUT``, when the errors say why not."""
+        calibrated, ready = (oa.parse_int(r) for r in self.query_many(
+            ["r axis0.motor.is_calibrated", "r axis0.encoder.is_ready"]))
+        if not (calibrated and ready):
+            raise oa.ProtocolError(
+                "the board is not calibrated (motor.is_calibrated "
+                f"{calibrated}, encoder.is_ready {ready}): run its full calibration "
+                "(requested_state 3) and save the configuration before arming")
         cleared = self.status().errors
+        self.send("u 0")  # a fresh counter first: enabled on an empty one, it would expire
+        self.write_property("axis0.config.enable_watchdog", True)
         self.send("sc")
-        self.send("c 0 0")  # zero torque before the loop closes (and a watchdog feed)
+        self.send("c 0 0")  # zero torque when the loop closes (and a feed)
         self.send(f"w axis0.requested_state {oa.AXIS_STATE_CLOSED_LOOP_CONTROL}")
-        state = oa.parse_int(self.query("r axis0.current_state"))
-        if state != oa.AXIS_STATE_CLOSED_LOOP_CONTROL:
-            raise oa.ProtocolError(f"device refused closed loop (state {state}, errors "
-                                   f"{self.status().errors})")
-        return cleared
+        end = time.monotonic() + self.ARM_TIMEOUT
+        state = -1
+        while time.monotonic() < end:
+            self.send("u 0")
+            state = oa.parse_int(self.query("r axis0.current_state"))
+            if state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL:
+                return cleared
+        errors = self.status().errors
+        self.disarm()
+        raise oa.ProtocolError(f"the board did not enter closed loop within "
+                               f"{self.ARM_TIMEOUT} s (state {state}, errors {errors})")
 
     def disarm(self) -> None:
         self.send("c 0 0")
         self.send(f"w axis0.requested_state {oa.AXIS_STATE_IDLE}")
+        self.send("w axis0.config.enable_watchdog 0")  # nothing feeds it from here on
 
     def set_torque(self, torque: float) -> None:
         self.send(oa.torque_command(0, torque))

@@ -3,7 +3,7 @@
 import pytest
 
 from hopper_hw import odrive_ascii as oa
-from hopper_hw.device import Device
+from hopper_hw.device import Device, DeviceConfig
 from hopper_sim.params import HopperParams
 
 PRM = HopperParams()
@@ -14,10 +14,14 @@ def ask(dev, cmd, now=0.0, with_checksum=True):
 
 
 def armed_device(now=0.0):
+    """A board armed as the driver arms it: torque mode, the watchdog's timeout, a feed, the
+    watchdog enabled, closed loop requested; taken up on the next 1 ms poll."""
     dev = Device(PRM)
     for cmd in ("w axis0.controller.config.control_mode 1", "w axis0.config.watchdog_timeout 0.1",
-                "w axis0.config.enable_watchdog 1", "w axis0.requested_state 8"):
+                "u 0", "w axis0.config.enable_watchdog 1", "w axis0.requested_state 8"):
         assert ask(dev, cmd, now) is None
+    dev.advance(now + 0.002)
+    assert dev.axes[0].current_state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL
     return dev
 
 
@@ -44,19 +48,84 @@ def test_torque_acts_only_in_closed_loop_and_the_body_is_held_until_then():
     dev = armed_device()
     ask(dev, "c 0 1.0", 0.0)
     dev.advance(0.05)
-    assert dev.torque_output() == 1.0 and dev.sim.t == pytest.approx(0.05)
+    # the loop closed on the state machine's first poll, at 1 ms: the model ran from there
+    assert dev.torque_output() == 1.0 and dev.sim.t == pytest.approx(0.049)
     assert dev.sim.state.z < 0.70  # let go: falling
 
 
 def test_a_reading_is_of_the_state_when_its_line_is_handled_and_a_torque_acts_from_its_line():
     dev = armed_device()
-    ask(dev, "u 0", 0.0)
     ask(dev, "c 0 0.5", 0.0123)  # between two whole milliseconds
-    assert dev.sim.t == pytest.approx(0.0123, abs=1e-12) and dev.torque_output() == 0.5
+    t1 = dev.sim.t
+    assert dev.t_phys == 0.0123 and dev.torque_output() == 0.5
     ask(dev, "u 0", 0.0126)
     pos, _ = (float(v) for v in ask(dev, "f 1", 0.01287, with_checksum=False).split())
-    assert dev.sim.t == pytest.approx(0.01287, abs=1e-12)  # the model is where the line is
+    assert dev.sim.t - t1 == pytest.approx(0.00057, abs=1e-12)  # the model is where the line is
     assert pos == pytest.approx(dev.sim.state.z / 0.2048, abs=1 / 8192)
+
+
+def test_an_enabled_watchdog_that_nothing_feeds_latches_its_error_in_idle():
+    # main.cpp:410-420 checks every axis each control tick, in any state; the boot feed
+    # (axis.cpp:80) ran with the default timeout 0, so an enabled, never fed counter is empty
+    dev = Device(PRM)
+    ask(dev, "w axis0.config.watchdog_timeout 0.1", 0.0)
+    ask(dev, "w axis0.config.enable_watchdog 1", 0.0)
+    dev.advance(0.01)
+    a = dev.axes[0]
+    assert a.current_state == oa.AXIS_STATE_IDLE
+    assert a.error == oa.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
+    # f, r, w and sc do not feed (ascii_protocol.cpp:275, 345, 367, 330); u and c do (:391, :207)
+    ask(dev, "u 0", 0.02)  # feed first: cleared on an empty counter, it latches again
+    ask(dev, "sc", 0.02)
+    for k in range(1, 15):  # 10 ms apart, to 0.16 s: only reads and writes
+        t = 0.02 + 0.01 * k
+        ask(dev, "f 0", t)
+        ask(dev, "r axis0.error", t)
+        ask(dev, "w axis0.motor.config.torque_lim 1.5", t)
+        assert bool(a.error) == (t > 0.12 + 1e-9), t  # the feed at 0.02 lasted 0.1 s
+    ask(dev, "u 0", 0.2)
+    ask(dev, "sc", 0.2)
+    for k in range(20):
+        ask(dev, "c 0 0" if k % 2 else "u 0", 0.2 + 0.05 * k)  # fed every 50 ms
+    assert a.error == 0
+
+
+def test_a_requested_state_is_taken_up_on_the_state_machines_next_poll():
+    # axis.cpp:447-450 (the idle loop polls every 1 ms), :485 (the request reads 0 once taken)
+    dev = Device(PRM)
+    ask(dev, "u 0", 0.0)
+    ask(dev, "w axis0.requested_state 8", 0.0004)
+    assert ask(dev, "r axis0.current_state", 0.0005, False) == b"1\r\n"
+    assert ask(dev, "r axis0.requested_state", 0.0005, False) == b"8\r\n"
+    assert ask(dev, "r axis0.current_state", 0.0011, False) == b"8\r\n"
+    assert ask(dev, "r axis0.requested_state", 0.0011, False) == b"0\r\n"
+
+
+def test_a_latched_error_drops_closed_loop_to_idle_without_invalid_state():
+    # the state is entered and its checks fail on the next tick (main.cpp:417-419); only an
+    # uncalibrated board is refused with INVALID_STATE (axis.cpp:575, :588)
+    dev = Device(PRM)
+    ask(dev, "w axis0.config.watchdog_timeout 0.1", 0.0)
+    ask(dev, "w axis0.config.enable_watchdog 1", 0.0)  # never fed: expired
+    ask(dev, "w axis0.requested_state 8", 0.001)
+    dev.advance(0.003)
+    assert dev.axes[0].current_state == oa.AXIS_STATE_IDLE
+    assert dev.axes[0].error == oa.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
+    raw = Device(PRM, DeviceConfig(calibrated=False))
+    ask(raw, "w axis0.requested_state 8", 0.0)
+    raw.advance(0.002)
+    assert raw.axes[0].current_state == oa.AXIS_STATE_IDLE
+    assert raw.axes[0].error == oa.AXIS_ERROR_INVALID_STATE
+    assert ask(raw, "r axis0.motor.is_calibrated", 0.002, False) == b"0\r\n"
+    ask(raw, "w axis0.requested_state 1", 0.002)  # taking a request clears it (axis.cpp:487)
+    raw.advance(0.004)
+    assert raw.axes[0].error == 0
+
+
+def test_the_board_reports_its_firmware_version():
+    dev = Device(PRM)
+    assert [ask(dev, f"r fw_version_{k}", 0.0, False) for k in ("major", "minor", "revision")
+            ] == [b"0\r\n", b"5\r\n", b"6\r\n"]
 
 
 def test_watchdog_expiry_sets_its_error_and_idles_the_axis():
@@ -68,12 +137,13 @@ def test_watchdog_expiry_sets_its_error_and_idles_the_axis():
     dev.advance(0.25)
     assert ask(dev, "r axis0.current_state", 0.25, False) == b"1\r\n"
     assert int(ask(dev, "r axis0.error", 0.25, False)) == oa.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
-    # re-arming is refused while the error stands; sc clears it
+    # closed loop does not hold while the error stands; fed, then cleared, it does
     ask(dev, "w axis0.requested_state 8", 0.26)
-    assert ask(dev, "r axis0.current_state", 0.26, False) == b"1\r\n"
+    assert ask(dev, "r axis0.current_state", 0.262, False) == b"1\r\n"
+    ask(dev, "u 0", 0.27)
     ask(dev, "sc", 0.27)
     ask(dev, "w axis0.requested_state 8", 0.27)
-    assert ask(dev, "r axis0.current_state", 0.27, False) == b"8\r\n"
+    assert ask(dev, "r axis0.current_state", 0.272, False) == b"8\r\n"
 
 
 def test_nan_torque_disarms_with_an_error():

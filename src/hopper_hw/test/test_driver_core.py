@@ -6,7 +6,7 @@ import math
 import pytest
 
 from hopper_hw import odrive_ascii as oa
-from hopper_hw.device import Device
+from hopper_hw.device import Device, DeviceConfig
 from hopper_hw.driver_core import DriverConfig, LegDriver
 from hopper_hw.motor import LinkError, ODriveAscii
 from hopper_sim.params import HopperParams
@@ -45,6 +45,7 @@ class MemoryLink:
         self._check()
         for line in data.split(b"\n")[:-1]:
             self.sent.append(line)
+            self.clock.t += 1e-4  # a line takes its time on the wire
             r = self.device.handle_line(line, self.clock.t)
             if r is not None:
                 self.replies.append(r)
@@ -73,7 +74,8 @@ def test_starts_disarmed_and_configures_the_device():
     drv, dev, link, clock = make()
     assert drv.tick(0.0) is not None and drv.state_name() == "disarmed"
     a = dev.axes[0]
-    assert a.current_state == oa.AXIS_STATE_IDLE and a.enable_watchdog
+    # the watchdog's timeout is set, the watchdog itself not enabled: nothing feeds it yet
+    assert a.current_state == oa.AXIS_STATE_IDLE and not a.enable_watchdog
     assert a.watchdog_timeout == pytest.approx(0.1) and a.torque_lim == pytest.approx(1.78)
     assert not drv.command(0.5, 0.001, 0.001)  # disarmed: nothing sent
     assert torques_sent(link) == []
@@ -137,7 +139,9 @@ def test_estop_latches_until_armed_again_and_the_device_idles():
     drv.tick(0.0)
     assert drv.command(0.3, 0.001, 0.001) and drv.state_name() == "armed"  # arm_on_start
     drv.estop()
-    assert drv.state_name() == "estop" and dev.axes[0].current_state == oa.AXIS_STATE_IDLE
+    assert drv.state_name() == "estop" and dev.torque_output() == 0.0
+    dev.advance(clock.t + 0.002)  # the idle request is taken up on the board's next poll
+    assert dev.axes[0].current_state == oa.AXIS_STATE_IDLE and not dev.axes[0].enable_watchdog
     assert not drv.command(0.3, 0.001, 2.0)  # arm_on_start does not undo an e-stop
     drv.arm("operator", 2.0)
     assert drv.state_name() == "armed" and drv.command(0.3, 0.001, 2.001)
@@ -209,3 +213,51 @@ def test_every_torque_written_is_noted_with_its_time_and_a_sample_with_its_read(
     assert taus == [0.8, 0.0, 0.0] and 0.8 in torques_sent(link)
     times = [ns for ns, _ in drv.sent]
     assert times == sorted(times) and times[0] > 1007
+
+
+def test_arming_feeds_enables_clears_requests_and_waits_for_closed_loop():
+    drv, dev, link, clock = make()
+    drv.tick(0.0)
+    start = len(link.sent)
+    drv.arm("test", 0.0)
+    lines = [ln.split(b"*")[0].strip() for ln in link.sent[start:]]
+    order = [lines.index(x) for x in (b"r axis0.motor.is_calibrated", b"u 0",
+                                      b"w axis0.config.enable_watchdog 1", b"sc",
+                                      b"w axis0.requested_state 8")]
+    assert order == sorted(order)
+    polls = lines[order[-1]:].count(b"r axis0.current_state")
+    assert polls >= 2  # the request is taken up on the board's next 1 ms poll, not at once
+    assert dev.axes[0].current_state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL
+    assert dev.axes[0].enable_watchdog and dev.axes[0].error == 0
+
+
+def test_an_uncalibrated_board_is_not_armed_and_says_why():
+    clock = Clock()
+    dev = Device(PRM, DeviceConfig(calibrated=False))
+    link = MemoryLink(dev, clock)
+    drv = LegDriver(ODriveAscii(link), PRM, DriverConfig())
+    drv.tick(0.0)
+    with pytest.raises(oa.ProtocolError, match="not calibrated"):
+        drv.arm("test", 0.0)
+    assert not any(ln.startswith(b"w axis0.requested_state 8") for ln in link.sent)
+    assert drv.state_name() == "disarmed"
+
+
+def test_an_unsupported_firmware_is_refused_at_connect_with_the_versions_it_speaks():
+    clock = Clock()
+    dev = Device(PRM, DeviceConfig(firmware=(0, 4, 12)))
+    drv = LegDriver(ODriveAscii(MemoryLink(dev, clock)), PRM, DriverConfig())
+    assert drv.tick(0.0) is None and drv.state_name() == "disconnected"
+    assert any("firmware 0.4.12 is not supported" in text and "0.5.3 to 0.5.6" in text
+               for _, text in drv.notices)
+
+
+def test_an_idle_disarmed_driver_does_not_latch_a_watchdog_error_in_30_s():
+    drv, dev, link, clock = make()
+    for k in range(30_000):  # 30 s of 1 kHz ticks, disarmed
+        clock.t = 0.001 * k
+        assert drv.tick(clock.t) is not None
+    assert dev.axes[0].error == 0 and drv.device_errors == {}
+    assert dev.axes[0].watchdog_timeout == pytest.approx(0.1)  # configured all along
+    drv.arm("test", clock.t)
+    assert drv.state_name() == "armed"

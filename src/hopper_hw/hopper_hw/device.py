@@ -44,6 +44,16 @@ from hopper_hw import odrive_ascii as oa
 from hopper_sim.model import State
 from hopper_sim.params import HopperParams
 
+REPLY_BUFFER = 10  # bytes a read's value is printed into, its terminating zero included
+
+
+def _printed(value: object) -> str:
+    """A property's value as ``r`` answers it: printed into a 10-byte buffer with snprintf
+    (ascii_protocol.cpp:356-358, fibre-cpp/protocol.hpp:183-192), so cut to 9 characters
+    without notice (100.0 reads "100.00000", a 10-digit error code loses its last digit)."""
+    return oa.format_value(value)[:REPLY_BUFFER - 1]
+
+
 PHYSICS_DT = 0.001  # s: the longest step the model advances in (the watchdogs are checked at each)
 
 
@@ -231,8 +241,8 @@ class Device:
         return self.axes[n]
 
     def _execute(self, text: str, now: float) -> str | None:
-        if not text:
-            return None
+        if not text:  # '\r', '\n' and '!' each end a line, an empty one too
+            return "unknown command"  # (ascii_protocol.cpp:417-428, the default at :125)
         words = text.split()
         cmd = words[0]
         if cmd in ("c", "f", "u"):
@@ -264,6 +274,8 @@ class Device:
             for a in self.axes:
                 a.error = a.motor_error = a.encoder_error = a.controller_error = 0
             return None
+        if cmd in ("ss", "se", "sr"):  # save, erase, reboot: silent (ascii_protocol.cpp:330-339)
+            return None  # (their effects on the configuration are not emulated)
         if cmd in ("r", "w"):
             if len(words) < 2 or (cmd == "w" and len(words) < 3):
                 return "invalid command format"
@@ -287,11 +299,11 @@ class Device:
 
     def _property(self, name: str, value: str | None, now: float) -> str | None:
         if name == "vbus_voltage":
-            return oa.format_value(self.config.vbus) if value is None else "not implemented"
+            return _printed(self.config.vbus) if value is None else "not implemented"
         if name in ("fw_version_major", "fw_version_minor", "fw_version_revision"):
             v = self.config.firmware[("fw_version_major", "fw_version_minor",
                                       "fw_version_revision").index(name)]
-            return oa.format_value(v) if value is None else "not implemented"
+            return _printed(v) if value is None else "not implemented"
         head, _, rest = name.partition(".")
         if head not in ("axis0", "axis1"):
             return "invalid property"
@@ -300,12 +312,12 @@ class Device:
             if value is not None:
                 return "not implemented"
             pos, vel = self.feedback(int(head[-1]))
-            return oa.format_value(pos if rest.endswith("pos_estimate") else vel)
+            return _printed(pos if rest.endswith("pos_estimate") else vel)
         if rest not in self._FIELDS:
             return "invalid property"
         attr, kind, writable = self._FIELDS[rest]
         if value is None:
-            return oa.format_value(kind(getattr(a, attr)))
+            return _printed(kind(getattr(a, attr)))
         if not writable:
             return "not implemented"
         try:

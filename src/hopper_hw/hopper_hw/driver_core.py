@@ -198,6 +198,10 @@ class LegDriver:
         st = self.device.status()
         if st.errors and st.errors != self.device_errors:
             self._notice("error", f"device errors: {describe(st.errors)}")
+            if st.truncated:
+                self._notice("warning", f"{', '.join(st.truncated)}: the firmware prints at "
+                             "most 9 characters, so the code above may be cut short (read it "
+                             "in full with odrivetool)")
         self.device_errors = st.errors
         if self.armed and not st.armed:
             self.counts["device_disarmed"] += 1

@@ -32,6 +32,7 @@ class Reading:
 class DeviceStatus:
     armed: bool           # the motor axis is in closed-loop torque control
     errors: dict          # field -> code, only the non-zero ones
+    truncated: tuple = ()  # fields whose code the firmware may have cut (9 characters)
 
 
 class MotorController(ABC):
@@ -182,10 +183,13 @@ class ODriveAscii(MotorController):
         """``w``, then read it back (the device answers a successful ``w`` with nothing)."""
         self.send(f"w {name} {oa.format_value(value)}")
         back = self.query(f"r {name}")
-        if isinstance(value, float):
+        printed = oa.format_value(value)
+        if printed[:oa.REPLY_CHARS] == back:  # as the firmware prints it, cut to 9 characters
+            ok = True
+        elif isinstance(value, float) and len(back) < oa.REPLY_CHARS:
             ok = math.isclose(oa.parse_float(back), value, rel_tol=1e-5, abs_tol=1e-6)
         else:
-            ok = back == oa.format_value(value)
+            ok = False
         if not ok:
             raise oa.ProtocolError(f"{name}: wrote {value!r}, reads back {back!r}")
 
@@ -266,7 +270,9 @@ class ODriveAscii(MotorController):
         state = oa.parse_int(replies[0])
         errors = {n: code for n, code in zip(self.ERROR_FIELDS, map(oa.parse_int, replies[1:]))
                   if code}
-        return DeviceStatus(state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL, errors)
+        # a reply of 9 characters may have been cut by the firmware: that code is a prefix
+        cut = tuple(n for n, r in zip(self.ERROR_FIELDS, replies[1:]) if len(r) >= oa.REPLY_CHARS)
+        return DeviceStatus(state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL, errors, cut)
 
 
 CONTROLLERS = ("odrive",)

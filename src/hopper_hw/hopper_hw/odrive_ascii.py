@@ -129,6 +129,9 @@ def parse_float(text: str) -> float:
         raise ProtocolError(f"expected a number, got {text!r}") from exc
 
 
+REPLY_CHARS = 9  # a read's value is printed into 10 bytes: 9 characters and the zero (fw 0.5.6)
+
+
 def format_value(value: object) -> str:
     """How the device prints a property: booleans as 0/1, integers in decimal, floats with
     ``%f``."""

@@ -214,3 +214,23 @@ def test_the_added_latency_is_not_excused():
     clock.resume()
     dev.advance(clock.now())
     assert dev.counts["watchdog_expired"] == 1
+
+
+def test_a_read_is_cut_to_nine_characters_without_notice():
+    # the value is printed into a 10-byte buffer (ascii_protocol.cpp:356-358) with snprintf
+    # (fibre-cpp/protocol.hpp:183-192)
+    dev = Device(PRM)
+    ask(dev, "w axis0.motor.config.torque_lim 123.456789", 0.0)
+    assert ask(dev, "r axis0.motor.config.torque_lim", 0.0, False) == b"123.45678\r\n"
+    dev.axes[0].motor_error = 12_345_678_901
+    assert ask(dev, "r axis0.motor.error", 0.0, False) == b"123456789\r\n"
+    assert ask(dev, "r axis0.nope", 0.0, False) == b"invalid property\r\n"  # not cut
+
+
+def test_an_empty_line_is_an_unknown_command_and_the_system_commands_are_silent():
+    # '\r', '\n' and '!' each end a line (ascii_protocol.cpp:417-428); an empty one falls to
+    # the default case (:125); ss, se and sr answer nothing (:330-339)
+    dev = Device(PRM)
+    assert dev.handle_line(b"", 0.0) == b"unknown command\r\n"
+    for cmd in ("ss", "se", "sr", "sc"):
+        assert ask(dev, cmd, 0.0) is None

@@ -261,3 +261,21 @@ def test_an_idle_disarmed_driver_does_not_latch_a_watchdog_error_in_30_s():
     assert dev.axes[0].watchdog_timeout == pytest.approx(0.1)  # configured all along
     drv.arm("test", clock.t)
     assert drv.state_name() == "armed"
+
+
+def test_an_error_code_the_firmware_may_have_cut_is_said_to_be():
+    drv, dev, link, clock = make(status_period=0.01)
+    drv.tick(0.0)
+    dev.axes[0].motor_error = 2 ** 40  # 13 digits: the board prints 9 of them
+    clock.t = 0.02
+    drv.tick(clock.t)
+    assert drv.device_errors["axis0.motor.error"] == int(str(2 ** 40)[:9])
+    assert any("axis0.motor.error" in text and "cut short" in text for _, text in drv.notices)
+
+
+def test_a_value_read_back_as_the_firmware_cuts_it_is_taken():
+    drv, dev, link, clock = make()
+    drv.tick(0.0)
+    drv.device.write_property("axis0.motor.config.torque_lim", 123.456789)  # reads 123.45678
+    with pytest.raises(oa.ProtocolError, match="not implemented"):
+        drv.device.write_property("axis0.current_state", 8)  # not writable: the board says so

@@ -26,7 +26,13 @@ odriverobotics/ODrive at that tag; the lines are cited where each is modelled):
   loop needs a calibrated motor and an encoder direction, else ``INVALID_STATE`` and idle
   (:575, :586-597); an axis with a latched error enters and drops back to idle on the next
   tick (its checks fail: main.cpp:417-419);
-- ``sc`` clears every error (ascii_protocol.cpp:336).
+- ``sc`` clears every error (ascii_protocol.cpp:336);
+- the controller's velocity limit ships at 2 turn/s (controller.hpp:31): in torque control the
+  torque is limited near it (controller.cpp:388-394, 137-142), and above 1.2 times it the axis
+  disarms with ``CONTROLLER_ERROR_OVERSPEED`` (controller.cpp:331-339); the hopper's motor
+  runs to 47 turn/s, so the driver raises the limit;
+- a read's value is cut to 9 characters (:func:`_printed`); an empty line is an unknown
+  command, and ``ss``, ``se`` and ``sr`` answer nothing.
 
 The emulator's own choices: a non-finite torque setpoint disarms with
 ``AXIS_ERROR_CONTROLLER_FAILED`` and ``CONTROLLER_ERROR_INVALID_INPUT_MODE`` (the firmware's
@@ -74,6 +80,12 @@ class AxisState:
     requested_at: float = 0.0
     motor_calibrated: bool = True
     encoder_direction: int = 1   # 0: not calibrated
+    # the controller's velocity limit, as fw-v0.5.6 ships it (MotorControl/controller.hpp:28-47)
+    vel_limit: float = 2.0               # turn/s
+    vel_limit_tolerance: float = 1.2     # overspeed above this times vel_limit
+    vel_gain: float = 1.0 / 6.0          # Nm/(turn/s)
+    enable_overspeed_error: bool = True
+    enable_torque_mode_vel_limit: bool = True
 
     def feed(self, now: float) -> None:
         self.feed_deadline = now + max(self.watchdog_timeout, 0.0)
@@ -121,7 +133,15 @@ class Device:
             return 0.0
         if a.control_mode != oa.CONTROL_MODE_TORQUE_CONTROL:
             return 0.0
-        return max(-a.torque_lim, min(a.torque_lim, a.input_torque))
+        tau = a.input_torque
+        if a.enable_torque_mode_vel_limit:  # controller.cpp:388-394, limitVel at :137-142
+            v = self.motor_velocity()
+            tau = min(max(tau, (-a.vel_limit - v) * a.vel_gain), (a.vel_limit - v) * a.vel_gain)
+        return max(-a.torque_lim, min(a.torque_lim, tau))
+
+    def motor_velocity(self) -> float:
+        """Axis 0's velocity estimate [turn/s]."""
+        return self.sim.state.pdot / self.params.lead
 
     def advance(self, now: float, max_steps: int = 200) -> None:
         """Bring the model and the watchdogs to wall time ``now``: in PHYSICS_DT steps and a
@@ -165,6 +185,11 @@ class Device:
                 if not a.error & oa.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED:
                     self.counts["watchdog_expired"] += 1
                 a.error |= oa.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
+            if (a is self.axes[0] and a.current_state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL
+                    and a.enable_overspeed_error
+                    and abs(self.motor_velocity()) > a.vel_limit_tolerance * a.vel_limit):
+                a.controller_error |= oa.CONTROLLER_ERROR_OVERSPEED  # controller.cpp:331-339
+                a.error |= oa.AXIS_ERROR_CONTROLLER_FAILED
             if a.error and a.current_state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL:
                 a.current_state = oa.AXIS_STATE_IDLE
 
@@ -295,7 +320,14 @@ class Device:
                "controller.input_torque": ("input_torque", float, True),
                "motor.config.torque_lim": ("torque_lim", float, True),
                "config.watchdog_timeout": ("watchdog_timeout", float, True),
-               "config.enable_watchdog": ("enable_watchdog", bool, True)}
+               "config.enable_watchdog": ("enable_watchdog", bool, True),
+               "controller.config.vel_limit": ("vel_limit", float, True),
+               "controller.config.vel_limit_tolerance": ("vel_limit_tolerance", float, True),
+               "controller.config.vel_gain": ("vel_gain", float, True),
+               "controller.config.enable_overspeed_error": ("enable_overspeed_error", bool,
+                                                            True),
+               "controller.config.enable_torque_mode_vel_limit": (
+                   "enable_torque_mode_vel_limit", bool, True)}
 
     def _property(self, name: str, value: str | None, now: float) -> str | None:
         if name == "vbus_voltage":

@@ -97,6 +97,13 @@ class LegDriver:
         self.sent: list[tuple[int, float]] = []  # (wall ns, Nm) of each torque written
         self.read_ns = 0  # wall ns of the last sample's encoder reading
 
+    VELOCITY_MARGIN = 1.25  # the device's velocity limit over the motor's no-load speed
+
+    def velocity_limit(self) -> float:
+        """The device's velocity limit [turn/s]: the motor's no-load speed (eq. 3) with a
+        margin, so that only a runaway (above 1.2 times it) trips its overspeed error."""
+        return self.VELOCITY_MARGIN * self.params.omega_hat / (2.0 * math.pi)
+
     def _notice(self, level: str, text: str) -> None:
         self.notices.append((level, text))
 
@@ -113,7 +120,8 @@ class LegDriver:
             return self.connected
         try:
             self.device.open()
-            self.device.configure(self.config.torque_limit, self.config.watchdog_timeout)
+            self.device.configure(self.config.torque_limit, self.config.watchdog_timeout,
+                                  self.velocity_limit())
             st = self.device.status()
             if st.armed:  # left armed by a previous driver: make it safe first
                 self.device.disarm()

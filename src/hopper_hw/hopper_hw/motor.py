@@ -43,9 +43,11 @@ class MotorController(ABC):
     def close(self) -> None: ...
 
     @abstractmethod
-    def configure(self, torque_limit: float, watchdog_timeout: float) -> None:
-        """Check the firmware, then torque control, the device's torque limit [Nm] and its
-        watchdog's timeout [s], the watchdog left disabled (nothing feeds it yet)."""
+    def configure(self, torque_limit: float, watchdog_timeout: float,
+                  velocity_limit: float) -> None:
+        """Check the firmware, then torque control, the device's torque limit [Nm], its
+        velocity limit [turn/s] and its watchdog's timeout [s], the watchdog left disabled
+        (nothing feeds it yet). Raises ProtocolError when the device does not take one."""
 
     @abstractmethod
     def arm(self) -> dict:
@@ -209,7 +211,8 @@ class ODriveAscii(MotorController):
             [f"r fw_version_{k}" for k in ("major", "minor", "revision")]))
         return major, minor, rev
 
-    def configure(self, torque_limit: float, watchdog_timeout: float) -> None:
+    def configure(self, torque_limit: float, watchdog_timeout: float,
+                  velocity_limit: float) -> None:
         fw = self.firmware()
         lo, hi = self.SUPPORTED
         if not lo <= fw <= hi:
@@ -219,6 +222,10 @@ class ODriveAscii(MotorController):
         self.write_property("axis0.controller.config.control_mode",
                             oa.CONTROL_MODE_TORQUE_CONTROL)
         self.write_property("axis0.motor.config.torque_lim", float(torque_limit))
+        # the firmware ships 2 turn/s, limits torque near it and disarms at 1.2 times it
+        self.write_property("axis0.controller.config.vel_limit", float(velocity_limit))
+        self.write_property("axis0.controller.config.enable_torque_mode_vel_limit", True)
+        self.write_property("axis0.controller.config.enable_overspeed_error", True)
         self.write_property("axis0.config.watchdog_timeout", float(watchdog_timeout))
         # an enabled watchdog that nothing feeds expires, in idle too: enabled only to arm
         self.write_property("axis0.config.enable_watchdog", False)

@@ -18,7 +18,8 @@ def armed_device(now=0.0):
     watchdog enabled, closed loop requested; taken up on the next 1 ms poll."""
     dev = Device(PRM)
     for cmd in ("w axis0.controller.config.control_mode 1", "w axis0.config.watchdog_timeout 0.1",
-                "u 0", "w axis0.config.enable_watchdog 1", "w axis0.requested_state 8"):
+                "w axis0.controller.config.vel_limit 58.3", "u 0",
+                "w axis0.config.enable_watchdog 1", "w axis0.requested_state 8"):
         assert ask(dev, cmd, now) is None
     dev.advance(now + 0.002)
     assert dev.axes[0].current_state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL
@@ -234,3 +235,27 @@ def test_an_empty_line_is_an_unknown_command_and_the_system_commands_are_silent(
     assert dev.handle_line(b"", 0.0) == b"unknown command\r\n"
     for cmd in ("ss", "se", "sr", "sc"):
         assert ask(dev, cmd, 0.0) is None
+
+
+def test_the_shipped_velocity_limit_caps_torque_near_it_and_trips_overspeed():
+    # vel_limit 2 turn/s, tolerance 1.2, vel_gain 1/6 (controller.hpp:28-32); the torque-mode
+    # limit (controller.cpp:388-394, limitVel at :137-142); overspeed (:331-339)
+    dev = armed_device()
+    ask(dev, "w axis0.controller.config.vel_limit 2.0", 0.002)
+    ask(dev, "c 0 1.5", 0.002)
+    assert dev.torque_output() == pytest.approx(2.0 / 6.0)  # at rest: (2 - 0) / 6 Nm
+    fastest = 0.0
+    for k in range(1, 200):  # fed, and never faster than the limit
+        ask(dev, "u 0", 0.002 + 0.001 * k)
+        fastest = max(fastest, abs(dev.motor_velocity()))
+    a = dev.axes[0]
+    assert 0.1 < fastest <= 2.0 * 1.01 and a.controller_error == 0
+    fast = armed_device()
+    ask(fast, "w axis0.controller.config.enable_torque_mode_vel_limit 0", 0.002)
+    ask(fast, "w axis0.controller.config.vel_limit 2.0", 0.002)
+    ask(fast, "c 0 1.5", 0.002)  # no torque cap: it speeds past 2.4 turn/s
+    for k in range(1, 100):
+        ask(fast, "u 0", 0.002 + 0.001 * k)
+    b = fast.axes[0]
+    assert b.controller_error == oa.CONTROLLER_ERROR_OVERSPEED
+    assert b.error & oa.AXIS_ERROR_CONTROLLER_FAILED and b.current_state == oa.AXIS_STATE_IDLE

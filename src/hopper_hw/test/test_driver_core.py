@@ -22,6 +22,7 @@ class MemoryLink:
     """The device on the other end of a wire that can be cut."""
 
     timeout = 0.002  # s: how long a resync waits for its answer
+    line_time = 1e-4  # s a line takes on the wire
 
     def __init__(self, device, clock):
         self.device, self.clock = device, clock
@@ -45,7 +46,7 @@ class MemoryLink:
         self._check()
         for line in data.split(b"\n")[:-1]:
             self.sent.append(line)
-            self.clock.t += 1e-4  # a line takes its time on the wire
+            self.clock.t += self.line_time
             r = self.device.handle_line(line, self.clock.t)
             if r is not None:
                 self.replies.append(r)
@@ -218,6 +219,7 @@ def test_every_torque_written_is_noted_with_its_time_and_a_sample_with_its_read(
 def test_arming_feeds_enables_clears_requests_and_waits_for_closed_loop():
     drv, dev, link, clock = make()
     drv.tick(0.0)
+    link.line_time = 2e-5  # a fast wire: the board's 1 ms poll comes many lines later
     start = len(link.sent)
     drv.arm("test", 0.0)
     lines = [ln.split(b"*")[0].strip() for ln in link.sent[start:]]
@@ -226,7 +228,7 @@ def test_arming_feeds_enables_clears_requests_and_waits_for_closed_loop():
                                       b"w axis0.requested_state 8")]
     assert order == sorted(order)
     polls = lines[order[-1]:].count(b"r axis0.current_state")
-    assert polls >= 2  # the request is taken up on the board's next 1 ms poll, not at once
+    assert polls >= 5  # the request is taken up on the board's next 1 ms poll, not at once
     assert dev.axes[0].current_state == oa.AXIS_STATE_CLOSED_LOOP_CONTROL
     assert dev.axes[0].enable_watchdog and dev.axes[0].error == 0
 

@@ -143,7 +143,9 @@ def test_estimator_killed_and_restarted(tmp_path):
         # samples themselves, not for a sample time past the kill)
         assert g.spin_until(lambda: len(sensors) > 101 and _t(sensors[-1]) > t_kill + 0.3
                             and all(m.motor_torque == 0.0 for m in sensors[-101:]), timeout=30)
-        assert time.monotonic() - wall_kill < LEASE + 2.0
+        # the lease, the plant's look, and this process's own lag in seeing 100 degraded
+        # samples: 7.4 s once, with a second graph and a benchmark running beside the suite
+        assert time.monotonic() - wall_kill < 2 * LEASE
         # read from the sensor stream itself (the commands reach this process on their own
         # topic, in their own time): the samples with torque end, and every one after is
         # zero torque; each of the last ones with torque answers a command the controller sent

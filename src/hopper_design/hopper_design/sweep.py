@@ -192,7 +192,7 @@ def return_times(params: list[HopperParams], gains: list[LawConfig], p: np.ndarr
     x0 = [State(prm.l0 + 50.0, 0.0, max(pi, prm.p_min), vi)
           for prm, pi, vi in zip(params, p, pdot)]
     res = sample_batch(params, laws, x0, np.tile(TICKS[marks[1:]], (n, 1)),
-                       phases=[Phase.FLIGHT] * n, modes=modes)
+                       phases=[Phase.FLIGHT] * n, modes=modes, ledger=False)
     assert res.samples is not None
     xs = np.concatenate([np.array(x0).reshape(n, 1, 4), res.samples[:, :, :4]], axis=1)
     p_min = np.array([prm.p_min for prm in params])
@@ -215,7 +215,7 @@ def return_times(params: list[HopperParams], gains: list[LawConfig], p: np.ndarr
         fine = sample_batch([params[i] for i in sets], [laws[i] for i in sets],
                             [State(*x) for _, _, x in wins], ends,
                             t0=np.array([TICKS[lo] for lo, _, _ in wins]),
-                            phases=[Phase.FLIGHT] * len(sets), modes=modes)
+                            phases=[Phase.FLIGHT] * len(sets), modes=modes, ledger=False)
         assert fine.samples is not None
         for j, (i, (lo, hi, x)) in enumerate(zip(sets, wins)):
             ys = np.vstack([x[None, :], fine.samples[j, :hi - lo, :4]])

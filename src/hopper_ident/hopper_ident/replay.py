@@ -186,7 +186,7 @@ def replay_many(params: Sequence[HopperParams], rec: Recording,
     plan = plan if plan is not None else plan_replays(rec, segments)
     res = sample_batch(params, [HELD] * n, x0, plan.ends, plan.inputs, t0=plan.t0,
                        phases=None if phase0 is None else list(phase0), reselect=True,
-                       strict=strict)
+                       strict=strict, ledger=False)
     assert res.samples is not None
     out: list[Trace | None] = []
     for j, (i0, i1) in enumerate(segments):

@@ -762,13 +762,15 @@ def _guard_series(GS: np.ndarray, y: np.ndarray, order: int, n_g: int, cT: np.nd
 def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
              GP: np.ndarray, GAP: np.ndarray, C: np.ndarray, CD: np.ndarray, S: np.ndarray,
              GS: np.ndarray, n_g: int, order: int, tau: np.ndarray, r: float, dvec: np.ndarray,
-             c_damp: float, damping: bool):
+             c_damp: float, damping: bool, ledger: bool = True):
     """Advance from ``y0`` at ``t0`` towards ``t_end`` in one mode: jump over grid steps in
     which no guard comes near zero, then locate the first crossing on the series.
 
     Returns (event, t, y, motor_work, damping_loss, hits): ``event`` is False when ``t_end``
     was reached; otherwise ``hits`` flags the guards that reached zero at ``t``. The damping
-    loss is integrated only with ``damping`` (the batch leaves it out)."""
+    loss is integrated only with ``damping`` (the batch leaves it out), the motor work only with
+    ``ledger`` (a replay or a search that needs only states and events leaves it out; the
+    states are the same either way)."""
     y = y0.copy()
     t = t0
     work = 0.0
@@ -806,7 +808,8 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
                     k = j
                     break
             if k > 0:
-                work += _quad(y, C[k - 1])
+                if ledger:
+                    work += _quad(y, C[k - 1])
                 if damping:
                     damp += _quad(y, CD[k - 1])
                 y = _mv(P[k - 1], y, NY)
@@ -838,7 +841,8 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
                 t_first = roots[i]
         V = _mv(S, y, order * NY).reshape(order, NY)
         t_piece = step if t_first == np.inf else t_first
-        work += _pair(V, tau, e_pd, t_piece) / r
+        if ledger:
+            work += _pair(V, tau, e_pd, t_piece) / r
         if damping:
             damp += c_damp * _pair(V, dvec, dvec, t_piece)
         y_new = np.zeros(NY)
@@ -858,7 +862,7 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
 def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
         y: np.ndarray, t: float, phase: int, m: int, t_end: float, h: float, ev: np.ndarray,
         led: np.ndarray, stance_work: float, damping: bool, stop_when_full: bool,
-        stop_hops: int = 0) -> tuple[int, float, int, int, int, int, float]:
+        stop_hops: int = 0, ledger: bool = True) -> tuple[int, float, int, int, int, int, float]:
     """From ``y`` (augmented, 6; updated in place) at ``t`` in ``phase`` and mode ``m`` (-1:
     select it) to ``t_end``, events into ``ev``, the ledger into ``led``.
 
@@ -866,6 +870,7 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
     ``stop_when_full`` it returns status 4 between two events when ``ev`` is nearly full (call
     again to go on); without, events past its end are counted, not kept (status 4 at the end).
     With ``stop_hops`` > 0 it returns at the touchdown that makes that many in this call.
+    Without ``ledger`` the motor work is not integrated (zero in the ledger and the events).
     """
     prm_eta = prm[ETA]
     n_ev = 0
@@ -882,7 +887,7 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
         order = st[11][m]
         event, t_new, y_new, work, damp, hits = _advance(
             y, t, t_end, h, st[9][m], st[14][m], st[15][m], st[10][m], st[18][m], st[16][m],
-            st[17][m], n, order, st[5][m], prm[R], st[19][m], prm[CC], damping)
+            st[17][m], n, order, st[5][m], prm[R], st[19][m], prm[CC], damping, ledger)
         fr = st[20][m]
         led[L_MOTOR] += work
         led[L_SCREW] += (1.0 - prm_eta) * work
@@ -911,8 +916,8 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
 @njit(cache=True)
 def run_pieces(st, pv: np.ndarray, prm: np.ndarray, law: np.ndarray, y0: np.ndarray,
                phase0: int, t0: float, inputs: np.ndarray, ends: np.ndarray, reselect: bool,
-               h: float, ev: np.ndarray, samples: np.ndarray,
-               stop_hops: int) -> tuple[int, int, np.ndarray, int, float, int]:
+               h: float, ev: np.ndarray, samples: np.ndarray, stop_hops: int,
+               ledger: bool) -> tuple[int, int, np.ndarray, int, float, int]:
     """One run of the batch on the store ``st`` of its (prm, law), from y0 (augmented, 6) in
     phase0 at t0 through pieces k = 0, 1, ...: the held input ``inputs[k]`` up to the time
     ``ends[k]`` (ascending; a piece ending at or before the run's time is empty). At the end of
@@ -935,7 +940,7 @@ def run_pieces(st, pv: np.ndarray, prm: np.ndarray, law: np.ndarray, y0: np.ndar
             s, t, phase, m, n_ev, hp, work = run(st, prm, law, pv, y, t, phase, m, ends[k], h,
                                                  ev[min(n_total, cap):], led, work, False,
                                                  False, stop_hops - hops if stop_hops > 0
-                                                 else 0)
+                                                 else 0, ledger)
             n_total += n_ev
             hops += hp
             if s == 4:
@@ -959,7 +964,7 @@ def run_batch(stores, slots: np.ndarray, prms: np.ndarray, laws: np.ndarray, sta
               phases: np.ndarray, t0s: np.ndarray, inputs: np.ndarray, ends: np.ndarray,
               reselect: bool, h: float, ev: np.ndarray, n_ev: np.ndarray, status: np.ndarray,
               y_end: np.ndarray, phase_end: np.ndarray, work: np.ndarray, hops: np.ndarray,
-              samples: np.ndarray, stop_hops: int) -> None:
+              samples: np.ndarray, stop_hops: int, ledger: bool) -> None:
     """run_pieces for every set i, in parallel over the machine's cores by group: the sets
     ``starts[g]`` to ``starts[g + 1] - 1`` share the robot ``prms[g]`` and law ``laws[g]``,
     and with them the modes built, in the store ``stores[slots[g]]`` (a typed list; no two
@@ -970,7 +975,7 @@ def run_batch(stores, slots: np.ndarray, prms: np.ndarray, laws: np.ndarray, sta
         for i in range(starts[g], starts[g + 1]):
             s, n, y, ph, w, hp = run_pieces(st, pv, prms[g], laws[g], y0s[i], phases[i], t0s[i],
                                             inputs[i], ends[i], reselect, h, ev[i], samples[i],
-                                            stop_hops)
+                                            stop_hops, ledger)
             status[i] = s
             n_ev[i] = n
             y_end[i] = y

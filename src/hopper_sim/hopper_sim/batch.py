@@ -116,7 +116,7 @@ def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
                    x0: Sequence[State], duration: float | np.ndarray,
                    events_per_second: float = 40.0, phases: Sequence[Phase | None] | None = None,
                    strict: bool = True, stop_hops: int = 0,
-                   modes: ModeCache | None = None) -> BatchResult:
+                   modes: ModeCache | None = None, ledger: bool = True) -> BatchResult:
     """Simulate every (params[i], laws[i], x0[i]) for ``duration`` seconds [s] (one for all,
     or one per set), in ``phases[i]`` (default: flight above l0, stance at or below).
 
@@ -124,21 +124,23 @@ def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
     (an event storm, a mode too stiff for the grid), as the single-run simulator would; without
     ``strict`` such a set's ``errors[i]`` says it instead. With ``stop_hops`` > 0 a run ends
     at its touchdown of that number (its final state is the state there). ``modes`` keeps the
-    modes built for the next call with the same robots and laws.
+    modes built for the next call with the same robots and laws. Without ``ledger`` the motor
+    work is not integrated (the stance work is zero; states and events are the same).
     """
     n = len(params)
     spans = np.broadcast_to(np.asarray(duration, dtype=float), (n,)).reshape(n, 1)
     if not np.all((spans >= 0.0) & np.isfinite(spans)):
         raise ModelError(f"cannot advance by {duration} s")
     return _run(params, laws, x0, np.zeros(n), np.zeros((n, 1)), spans.copy(), False,
-                events_per_second, phases, strict, stop_hops, modes)
+                events_per_second, phases, strict, stop_hops, modes, ledger)
 
 
 def sample_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
                  x0: Sequence[State], ends: np.ndarray, inputs: np.ndarray | None = None,
                  t0: np.ndarray | None = None, phases: Sequence[Phase | None] | None = None,
                  reselect: bool = False, events_per_second: float = 40.0,
-                 strict: bool = True, modes: ModeCache | None = None) -> BatchResult:
+                 strict: bool = True, modes: ModeCache | None = None,
+                 ledger: bool = True) -> BatchResult:
     """Every set i from ``x0[i]`` at ``t0[i]`` (default 0) through pieces k: the held torque
     ``inputs[i, k]`` [Nm] (for :meth:`TorqueLaw.held`; default 0) up to the time ``ends[i, k]``
     [s]; the state at each piece's end is in ``samples``. ``reselect`` selects the mode anew at
@@ -153,13 +155,14 @@ def sample_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
         raise ModelError("a held torque input is not finite")
     t0 = np.zeros(n) if t0 is None else np.asarray(t0, dtype=float).reshape(n)
     return _run(params, laws, x0, t0, inputs, ends, reselect, events_per_second, phases, strict,
-                0, modes)
+                0, modes, ledger)
 
 
 def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence[State],
          t0: np.ndarray, inputs: np.ndarray, ends: np.ndarray, reselect: bool,
          events_per_second: float, phases: Sequence[Phase | None] | None,
-         strict: bool, stop_hops: int, modes: ModeCache | None) -> BatchResult:
+         strict: bool, stop_hops: int, modes: ModeCache | None,
+         ledger: bool = True) -> BatchResult:
     n = len(params)
     phases = [None] * n if phases is None else list(phases)
     if not (len(laws) == n and len(x0) == n and len(phases) == n):
@@ -225,7 +228,7 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
         kb.run_batch(cache.stores, slots, prms[rows[firsts]], law_arr[rows[firsts]],
                      np.array([*firsts, m]), y0[rows], ph0[rows], t0[rows], inputs[rows],
                      ends[rows], reselect, HybridSimulator.max_step, ev, n_ev, status, y_end,
-                     ph_end, w, hp, smp, stop_hops)
+                     ph_end, w, hp, smp, stop_hops, ledger)
         todo = rows
         for j, i in enumerate(todo.tolist()):
             if status[j] not in (0, 4):

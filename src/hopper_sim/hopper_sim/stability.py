@@ -149,7 +149,7 @@ def return_maps(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], ws: n
     x0 = [State(params[i].l0, ws[i, 0], max(ws[i, 1], params[i].p_min), ws[i, 2]) for i in todo]
     res = simulate_batch([params[i] for i in todo], [laws[i] for i in todo], x0, max_hop_time,
                          phases=[Phase.STANCE] * len(todo), strict=False, stop_hops=1,
-                         modes=modes)
+                         modes=modes, ledger=False)
     for j, i in enumerate(todo):
         if res.errors[j] is not None:
             errors[i] = f"{res.errors[j]} in the hop from {ws[i].tolist()}"
@@ -284,7 +284,7 @@ def cycles_for_paper_law(params: Sequence[HopperParams],
         res = simulate_batch([params[i] for i in todo], [laws[i] for i in todo],
                              [State(params[i].l0 + 0.1, 0.0, params[i].p_min, 0.0)
                               for i in todo], 60.1, strict=False, stop_hops=settle_hops,
-                             modes=modes)
+                             modes=modes, ledger=False)
         for j, i in enumerate(todo):
             ev = res.events[j]
             td = ev[ev[:, 1] == EVENT_NAMES.index("touchdown")]

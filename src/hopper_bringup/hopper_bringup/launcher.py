@@ -253,6 +253,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+LATE_MATCH = 5.0  # s the launcher waits at the end for a summary writer it has not matched
+
+
 class _Listener:
     """The launcher's own node: per-hop lines from /hopper/hop_summary, progress and the end
     from the plant's /diagnostics (1 Hz, and at once when it reaches run_until). Not /clock: a
@@ -275,7 +278,8 @@ class _Listener:
         self.l0 = l0
         qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_subscription(HopSummary, "/hopper/hop_summary", self.on_hop, qos)
+        self.hop_sub = self.node.create_subscription(HopSummary, "/hopper/hop_summary",
+                                                     self.on_hop, qos)
         self.finished = False
         self.driver_state = None
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 10)
@@ -316,10 +320,19 @@ class _Listener:
             if time.monotonic() - start > args.wall_limit:
                 print("hopper run: wall-clock limit reached", file=sys.stderr)
                 return "plant"
-        # the summary of the last hop may still be on its way
+        # the summary of the last hop may still be on its way; and where this node has not
+        # matched the controller's summary writer yet (seen once in a fresh clone: the run
+        # hopped, this node printed no hop), the writer keeps the last 100 for a late reader
         end = time.monotonic() + 0.3
-        while time.monotonic() < end:
+        late = self.hop_sub.get_publisher_count() == 0
+        matched_by = time.monotonic() + LATE_MATCH
+        while True:
             self.rclpy.spin_once(self.node, timeout_sec=0.05)
+            now = time.monotonic()
+            if late and self.hop_sub.get_publisher_count():
+                late, end = False, now + 0.3  # matched late: take the history it sends
+            if now >= end and (not late or now >= matched_by):
+                break
         kind = "simulated" if args.plant == "sim" else "on the hardware"
         print(f"hopper run: {self.now:.2f} s {kind} in {time.monotonic() - start:.1f} s wall",
               flush=True)

@@ -174,13 +174,17 @@ def test_the_swap_hops_like_the_simulator(tmp_path):
         # (a first "disarmed" only means the arming came after the first print)
         states = [ln.rsplit("driver ", 1)[1] for ln in hw.stdout.splitlines()
                   if ", driver " in ln]
-        if "armed" not in states or "disarmed" not in states[states.index("armed"):]:
+        disarmed = "armed" in states and "disarmed" in states[states.index("armed"):]
+        # a fresh-clone run once stayed armed and hopped 12 times, the hops dying out: the host
+        # had starved the realtime chain (the same test passed at once after)
+        few = sum(ln.startswith("hop ") for ln in hw.stdout.splitlines()) < 30
+        if not (disarmed or few):
             break
         if attempt == 0:  # said in the run's summary, so that a retry is never silent
             import warnings
 
-            warnings.warn("swap run: the driver was disarmed after arming; retrying once",
-                          stacklevel=1)
+            why = "the driver was disarmed after arming" if disarmed else "fewer than 30 hops"
+            warnings.warn(f"swap run: {why}; retrying once", stacklevel=1)
     sim = _run(["--params", str(params)], 20)
     a_hw, a_sim = _steady_apex(hw), _steady_apex(sim)
     hops = [ln for ln in hw.stdout.splitlines() if ln.startswith("hop ")]

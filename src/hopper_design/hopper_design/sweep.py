@@ -103,9 +103,21 @@ def grid(axes: list[tuple[str, np.ndarray]]) -> Grid:
     return Grid(axes)
 
 
+def point_setup(point: dict[str, float], base: HopperParams,
+                gains: LawConfig) -> tuple[HopperParams, LawConfig]:
+    """The robot and the gains of a sweep point (ParameterError names a bad value)."""
+    prm = base.replace(**{k: v for k, v in point.items() if k in MODEL_KEYS})
+    return prm, gains.replace(**{k: v for k, v in point.items() if k in GAIN_KEYS})
+
+
+def paper_law(params: HopperParams, gains: LawConfig) -> TorqueLaw:
+    """The paper's law with these gains, the flight PD returning the nut to its stop."""
+    return TorqueLaw.paper(params, gains.taubar, gains.kp, gains.kd, p_ref=params.p_min)
+
+
 def return_time(params: HopperParams, gains: LawConfig, p: float, pdot: float) -> float:
     """Time [s] the flight PD needs to bring the nut from its liftoff state back to its stop."""
-    law = TorqueLaw.paper(params, gains.taubar, gains.kp, gains.kd, p_ref=params.p_min)
+    law = paper_law(params, gains)
     sim = HybridSimulator(params, law)
     sim.reset(State(params.l0 + 50.0, 0.0, max(p, params.p_min), pdot), Phase.FLIGHT)
     since = None
@@ -127,8 +139,7 @@ def evaluate(point: dict[str, float], base: HopperParams, gains: LawConfig, drop
     """One sweep point: settle from the drop, then the cycle's multipliers and the return."""
     row: dict = {**point, **{m: math.nan for m in METRICS}, "status": "ok"}
     try:
-        prm = base.replace(**{k: v for k, v in point.items() if k in MODEL_KEYS})
-        g = gains.replace(**{k: v for k, v in point.items() if k in GAIN_KEYS})
+        prm, g = point_setup(point, base, gains)
         rows, sim = simulate_paper(prm, g, max(drop, prm.l0 + 1e-3), duration)
     except (ParameterError, ModelError) as exc:
         row["status"] = f"invalid: {exc}"
@@ -185,8 +196,7 @@ def return_times(params: list[HopperParams], gains: list[LawConfig], p: np.ndarr
     runs is the state sampled at every tick, from the coarse sample before the run (not back)
     to the one after it, ``window`` ticks at a time."""
     n = len(params)
-    laws = [TorqueLaw.paper(prm, g.taubar, g.kp, g.kd, p_ref=prm.p_min)
-            for prm, g in zip(params, gains)]
+    laws = [paper_law(prm, g) for prm, g in zip(params, gains)]
     last = int(np.searchsorted(TICKS, T_MAX))  # ticks sampled while t < T_MAX: 0 .. last - 1
     marks = np.arange(0, last, coarse)
     x0 = [State(prm.l0 + 50.0, 0.0, max(pi, prm.p_min), vi)
@@ -279,8 +289,7 @@ def evaluate_batch(points: list[dict[str, float]], base: HopperParams, gains: La
     ok, prms, gs = [], [], []
     for i, pt in enumerate(points):
         try:
-            prm = base.replace(**{k: v for k, v in pt.items() if k in MODEL_KEYS})
-            g = gains.replace(**{k: v for k, v in pt.items() if k in GAIN_KEYS})
+            prm, g = point_setup(pt, base, gains)
             g.check(prm)
         except (ParameterError, ModelError) as exc:
             rows[i]["status"] = f"invalid: {exc}"
@@ -290,8 +299,7 @@ def evaluate_batch(points: list[dict[str, float]], base: HopperParams, gains: La
         gs.append(g)
     if not ok:
         return rows
-    laws = [TorqueLaw.paper(prm, g.taubar, g.kp, g.kd, p_ref=prm.p_min)
-            for prm, g in zip(prms, gs)]
+    laws = [paper_law(prm, g) for prm, g in zip(prms, gs)]
     drops = [State(max(drop, prm.l0 + 1e-3), 0.0, prm.p_min, 0.0) for prm in prms]
     modes = ModeCache()  # every stage runs the same robots and laws: modes built once
     try:

@@ -152,11 +152,11 @@ class Device:
             a = self.axes[0]
             poll = (math.floor(a.requested_at * 1e3) + 1) * 1e-3 if a.requested_state else now
             self.t_phys = min(poll, now)
-            self._check_watchdogs(self.t_phys)
+            self._control_tick(self.t_phys)
             self._poll_states(self.t_phys)
             if self.held:
                 self.t_phys = now
-                self._check_watchdogs(now)
+                self._control_tick(now)
                 self._poll_states(now)
                 return
             # let go at the poll that closed the loop: the model runs from there
@@ -166,7 +166,7 @@ class Device:
         while now - self.t_phys > 1e-7:
             dt = min(PHYSICS_DT, now - self.t_phys)
             self.t_phys += dt
-            self._check_watchdogs(self.t_phys)
+            self._control_tick(self.t_phys)
             self._poll_states(self.t_phys)
             self.sim.set_input(self.torque_output())
             self.sim.advance(dt)
@@ -177,9 +177,10 @@ class Device:
         for a in self.axes:
             a.feed_deadline += stall
 
-    def _check_watchdogs(self, now: float) -> None:
+    def _control_tick(self, now: float) -> None:
         """The control tick's checks (main.cpp:410-420): an enabled watchdog whose counter ran
-        out latches its error in any state; an axis with an error is disarmed (idle)."""
+        out latches its error in any state, overspeed latches the controller's, and an axis with
+        an error is disarmed (idle)."""
         for a in self.axes:
             if a.enable_watchdog and now > a.feed_deadline:
                 if not a.error & oa.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED:
@@ -208,7 +209,7 @@ class Device:
                 a.current_state = oa.AXIS_STATE_CLOSED_LOOP_CONTROL
                 if a is self.axes[0] and not a.error:
                     self.held = False
-                self._check_watchdogs(now)  # a latched error: back to idle on this tick
+                self._control_tick(now)  # a latched error: back to idle on this tick
             else:
                 a.error |= oa.AXIS_ERROR_INVALID_STATE
                 a.current_state = oa.AXIS_STATE_IDLE

@@ -249,3 +249,61 @@ def test_a_stalled_recorder_holds_the_lockstep_plant_and_loses_nothing(tmp_path)
     ns = [s.sec * 10**9 + s.nanosec for s in stamps]
     assert ns[-1] * 1e-9 > t_thawed + 0.9
     assert all(b - a == 1_000_000 for a, b in zip(ns, ns[1:]))
+
+
+def _chain_writers(g: Graph):
+    from hopper_msgs.msg import LegSensors, TorqueCommand
+    from hopper_runtime.node import stream_qos
+
+    node = g.rcl()
+    return {t: node.create_publisher(m, t, stream_qos()) for t, m in (
+        ("/hopper/sensors", LegSensors), ("/hopper/state", HopperState),
+        ("/hopper/torque_command", TorqueCommand))}
+
+
+def _publish(pub, stamps_ms):
+    for ms in stamps_ms:
+        msg = pub.msg_type()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ms, 1000)
+        msg.header.stamp.nanosec *= 1_000_000
+        pub.publish(msg)
+
+
+def _counts(bag) -> dict[str, int]:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        return {c.topic: c.msgcount for c in reader.connections}
+
+
+@pytest.mark.parametrize("answered", [True, False])
+def test_a_stopped_recorder_waits_for_the_chain_to_answer_the_newest_sample(tmp_path, answered):
+    """SIGINT reaches the recorder while the states of the last 50 samples are still on their
+    way: it records them as they come, while their writer lives (with ``answered``); a writer
+    that never answers holds it only for ``drain_limit``, said in its log."""
+    import time
+
+    bag = tmp_path / "drain"
+    g = Graph(tmp_path)
+    try:
+        rec = g.start("hopper_bag", "recorder", "-p", f"output:={bag}", "-p", "drain_limit:=3.0")
+        pubs = _chain_writers(g)
+        assert g.spin_until(lambda: all(p.get_subscription_count() for p in pubs.values()), 30)
+        _publish(pubs["/hopper/sensors"], range(100))
+        _publish(pubs["/hopper/torque_command"], range(100))
+        _publish(pubs["/hopper/state"], range(50))
+        g.spin_until(lambda: False, 1.0)  # delivered
+        rec.popen.send_signal(signal.SIGINT)
+        time.sleep(1.0)  # longer than a recorder takes to stop with nothing to wait for
+        if answered:
+            _publish(pubs["/hopper/state"], range(50, 100))
+        rec.popen.wait(timeout=20)
+        assert rec.popen.returncode == 0, rec.stderr()
+        rec.returncode = 0
+    finally:
+        g.close()
+    counts = _counts(bag)
+    assert counts["/hopper/sensors"] == 100 and counts["/hopper/torque_command"] == 100
+    assert counts["/hopper/state"] == (100 if answered else 50), counts
+    said = "/hopper/state not answering the newest /hopper/sensors sample" in rec.stderr()
+    assert said != answered, rec.stderr()

@@ -11,10 +11,11 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
+from hopper_bag.drain import behind
 from hopper_bag.msgdef import msg_class
 from hopper_bag.writer import BagWriter, qos_dict
 from hopper_msgs.msg import LegSensors
-from hopper_runtime.node import declare_lease, spin, watch_qos
+from hopper_runtime.node import declare, declare_lease, fail, spin, take_one, watch_qos
 
 DEFAULT_TOPICS = [
     ("/hopper/sensors", "hopper_msgs/msg/LegSensors"),
@@ -41,6 +42,12 @@ class Recorder(Node):
         out = self.declare_parameter("output", "").value
         topics = self.declare_parameter("topics", [t for t, _ in DEFAULT_TOPICS]).value
         known = dict(DEFAULT_TOPICS)
+        self.drain_limit = declare(self, "drain_limit", 10.0, "stopping: wait up to this long "
+                                   "[s] for the chain's streams to answer the newest sample "
+                                   "(0-120)", 0.0, 120.0)
+        if not 0.0 <= self.drain_limit <= 120.0:
+            fail(self, ValueError(f"drain_limit = {self.drain_limit}: allowed range is "
+                                  "[0, 120] s"))
         unknown = [t for t in topics if t not in known]
         if not out or unknown:
             self.get_logger().fatal(
@@ -73,6 +80,11 @@ class Recorder(Node):
         # says "ready" (a report of sample time 0) until it reads a writer on every stream of
         # the chain it records, so that no stream's first samples go out before it listens
         self.chain = [s for s, t in zip(self.hot_subscriptions, topics) if t in CHAIN]
+        self.topics = list(topics)
+        self.types = {t: msg_class(known[t]) for t in topics}
+        # writers in this process (composed nodes), by topic; set by hopper_runtime.loop: they
+        # hand their bytes over in the process and stop with the recorder, so are not waited for
+        self.local_writers: dict[str, int] = {}
         self.create_timer(0.05, self.say_ready)
         self.get_logger().info(f"recording {len(topics)} topics into {out}")
 
@@ -81,10 +93,53 @@ class Recorder(Node):
             self.pub_progress.publish(Time())
 
     def on_exit(self) -> None:
-        """Finish the bag: summary, statistics, metadata.yaml."""
+        """Take what is still on its way (:meth:`drain`), then finish the bag: summary,
+        statistics, metadata.yaml."""
+        self.drain()
         self.bag.close()
         if self.repeats:
             self.get_logger().info(f"{self.repeats} repeated messages kept once")
+
+    def drain(self) -> None:
+        """Stopping: go on taking messages until every stream of the chain that still has a
+        writer has answered the newest sensor sample, or ``drain_limit`` passes (said in the
+        log). Stop the recorder before the nodes it records: a writer that is gone repairs
+        nothing (hopper_bag.drain)."""
+        chain = sorted(((t, s) for t, s in zip(self.topics, self.hot_subscriptions)
+                        if t in CHAIN), key=lambda ts: CHAIN.index(ts[0]))
+        if len(chain) < 2:
+            return
+        takes = [(take_one(s), s.callback) for s in self.hot_subscriptions]
+        end = time.monotonic() + self.drain_limit
+        while True:
+            got = False
+            for take, callback in takes:  # the callback the loop calls (composed: it drops
+                while (data := take()) is not None:  # the DDS copy of a local message)
+                    callback(data)
+                    got = True
+            late = behind(self._stamp(chain[0][0]), {t: self._stamp(t) for t, _ in chain[1:]},
+                          {t: s.get_publisher_count() > self.local_writers.get(t, 0)
+                           for t, s in chain[1:]})
+            if not late:
+                break
+            if time.monotonic() >= end:
+                self.get_logger().warning(
+                    f"stopped after drain_limit = {self.drain_limit} s with {', '.join(late)} "
+                    f"not answering the newest {chain[0][0]} sample")
+                break
+            if not got:
+                time.sleep(0.002)
+        if "/hopper/sensors" in self.last:  # a plant that waits for its last report
+            self.pub_progress.publish(deserialize_message(self.last["/hopper/sensors"],
+                                                          LegSensors).header.stamp)
+
+    def _stamp(self, topic: str) -> int | None:
+        """The header stamp [ns] of the newest message recorded on ``topic`` (None: none)."""
+        data = self.last.get(topic)
+        if data is None:
+            return None
+        stamp = deserialize_message(data, self.types[topic]).header.stamp
+        return stamp.sec * 1_000_000_000 + stamp.nanosec
 
     def on_message(self, topic: str, data: bytes) -> None:
         """Serialized message -> bag, stamped with its receive time (a repeat of the last one on

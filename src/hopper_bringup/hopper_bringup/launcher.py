@@ -351,15 +351,16 @@ class _Listener:
 
 
 def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int]:
-    """SIGINT to every node and wait; the recorder last, so that its bag has all that came."""
+    """SIGINT to every node and wait; the recorder first: it takes what is still on its way
+    while the writers live to repair a lost sample (hopper_bag.drain), then the others."""
     codes = {}
-    for group in ([n for n in procs if n != "recorder"], [n for n in procs if n == "recorder"]):
+    for group in ([n for n in procs if n == "recorder"], [n for n in procs if n != "recorder"]):
         for name in group:
             if procs[name].poll() is None:
                 procs[name].send_signal(signal.SIGINT)
         for name in group:
             try:
-                procs[name].wait(timeout=10)
+                procs[name].wait(timeout=30 if name == "recorder" else 10)  # its drain_limit
             except subprocess.TimeoutExpired:
                 procs[name].kill()
                 procs[name].wait()

@@ -105,11 +105,16 @@ class HotLoop:
             echoes: deque = deque(maxlen=10_000)  # bytes it had here and will get from DDS
             local[sub] = (sub.callback, echoes)
             sub.callback = self._from_dds(sub.callback, echoes)
+        writers: dict[str, int] = {}
         for node in self.nodes:
             for pub in vars(node).values():
                 if isinstance(pub, HotPublisher):
                     pub.local = [(self._deliver, local[s]) for s in by_topic.get(pub.topic_name,
                                                                                  [])]
+                    writers[pub.topic_name] = writers.get(pub.topic_name, 0) + 1
+        for node in self.nodes:  # a node that asks is told the hot writers in its process
+            if hasattr(node, "local_writers"):
+                node.local_writers = writers
 
     @staticmethod
     def _from_dds(callback, echoes: deque):

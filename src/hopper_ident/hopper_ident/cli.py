@@ -31,9 +31,13 @@ def add_subcommands(sub: argparse._SubParsersAction, default_config) -> None:
     i.add_argument("--out", help="identified configuration YAML (default: <bag>_identified.yaml)")
     i.add_argument("--max-hops", type=int, default=12,
                    help="fit the first N complete hops (default: 12; more narrow the intervals "
-                        "and cost time linearly: on 2 cores about 8 s per hop of a simulator "
-                        "bag, 30 s of a hardware bag)")
+                        "and cost time linearly: on 2 cores about 1.5 s per hop of a simulator "
+                        "bag, 2-3 s of a hardware bag, with three starts)")
     i.add_argument("--workers", type=int, help="local processes (default: up to 4 cores)")
+    i.add_argument("--starts", type=int,
+                   help="fits at most (default: 3, range 1-16): from the --params values, and "
+                        "from the best of 32 other starting points within 4x of them that "
+                        "replay closer to the bag; the fit with the smallest residual wins")
     i.set_defaults(func=lambda a: _identify(a, default_config))
 
 
@@ -114,7 +118,8 @@ def _identify(args: argparse.Namespace, default_config) -> int:
                       file=sys.stderr, flush=True)
 
         fit = identify(rec, params, names, workers=args.workers, max_hops=args.max_hops,
-                       progress=progress)
+                       progress=progress,
+                       **({} if args.starts is None else {"starts": args.starts}))
     except (AnalysisError, BagError, IdentifyError, ParameterError, FileNotFoundError) as exc:
         print(f"hopper identify: error: {exc}", file=sys.stderr)
         return 2
@@ -138,6 +143,14 @@ def _identify(args: argparse.Namespace, default_config) -> int:
         if reported:
             line += f" {reported[n]:26.5g}"
         print(line)
+    print(f"the residuals are correlated over {fit.correlation_time:.1f} samples: the "
+          f"intervals are {math.sqrt(fit.correlation_time):.1f}x those of independent errors")
+    if len(fit.tried) > 1:
+        print(f"fitted from {len(fit.tried)} starts (z, p residual RMS at the end):")
+        for begin, (rz, rp) in fit.tried:
+            print("  " + ", ".join(f"{n} {v:.4g}" for n, v in begin.items())
+                  + f": {rz * 1e3:.4f} mm, {rp * 1e3:.5f} mm"
+                  + ("  <- kept" if (rz, rp) == fit.rms_after else ""))
     for n, why in fit.not_identifiable.items():
         print(f"not identifiable from this run: {n}: {why}")
     (zb, pb), (za, pa) = fit.rms_before, fit.rms_after

@@ -52,6 +52,12 @@ START_INSIDE = 0.1  # of the parameter's scale
 AT_BOUND = 1e-6     # of the scale: an estimate this close to its bound is on it
 NO_EFFECT = 1e-9    # m: a parameter whose 10 % change moves the trajectories less does not act
 MISS = 1.0         # m: residual of a sample the model could not replay (refused start)
+DIFF_STEP = 1e-7    # relative finite-difference step of the Jacobians
+MAX_NFEV = 40       # iterations of each least-squares pass
+STARTS = 3          # fits at most: from the given values, then from screened others
+MAX_STARTS = 16
+SCREEN = 32         # other starting points screened by one replay each
+SCREEN_SPAN = 4.0   # they lie within this factor of the given values (log-uniform, Sobol)
 
 
 class IdentifyError(ValueError):
@@ -190,18 +196,28 @@ class FitResult:
     x0: np.ndarray | None = None           # fitted initial state per hop, (hops, 4)
     lag: int = 0                           # samples the torque was found to act late
     lag_errors: dict[int, float] = field(default_factory=dict)  # z RMS [m] per lag tried
+    correlation_time: float = 1.0  # samples: the residuals' (the intervals are widened by it)
+    # every fit made: its start and its z and p residual RMS [m] (the first: the given values)
+    tried: list[tuple[dict[str, float], tuple[float, float]]] = field(default_factory=list)
 
 
 def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAULT_FIT,
              workers: int | None = None, max_hops: int | None = None,
-             progress=None, stepwise: bool = False) -> FitResult:
+             progress=None, stepwise: bool = False, starts: int = STARTS) -> FitResult:
     """Fit ``names`` (starting from ``base``) to the recording; see the module docstring.
 
     The replays run on the compiled engine, every Jacobian's finite differences (all hops,
     all perturbed vectors) as one batch over ``workers`` cores (default: all). ``stepwise``
     is the reference path instead: each hop replayed on the single-run simulator, the
-    Jacobian's points one after another, the hops over ``workers`` local processes."""
+    Jacobian's points one after another, the hops over ``workers`` local processes.
+
+    ``starts`` fits at most: from ``base``'s values, then, where that fit ended in a local
+    minimum (values far from the truth can), from up to ``starts - 1`` other starting points
+    that replay the bag closer than its estimates (:func:`_other_starts`); the fit with the
+    smallest residual wins."""
     names = check_names(list(names))
+    if not 1 <= starts <= MAX_STARTS:
+        raise IdentifyError(f"--starts = {starts}: allowed range is [1, {MAX_STARTS}]")
     if max_hops is not None and max_hops < MIN_HOPS:
         raise IdentifyError(f"--max-hops = {max_hops}: allowed range is [{MIN_HOPS}, inf)")
     segs = require_hops(rec, MIN_HOPS)
@@ -265,10 +281,11 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
         return (float(np.sqrt(np.mean(z ** 2))) * ev.sigma[0],
                 float(np.sqrt(np.mean(p ** 2))) * ev.sigma[1])
 
-    try:
+    def fit_from(theta0: np.ndarray) -> tuple[FitResult, np.ndarray]:
+        ev.sigma = np.array(NOMINAL_SIGMA)
         rms_before = channel_rms(fun(theta0))
-        opts = dict(bounds=(lo, hi), x_scale=scale, diff_step=1e-7, method="trf", xtol=1e-8,
-                    ftol=1e-8, gtol=1e-8, max_nfev=40)
+        opts = dict(bounds=(lo, hi), x_scale=scale, diff_step=DIFF_STEP, method="trf", xtol=1e-8,
+                    ftol=1e-8, gtol=1e-8, max_nfev=MAX_NFEV)
         # first the hops' initial states alone (the local fits leave velocity errors that the
         # shared parameters would otherwise bend to absorb), then everything together
         head = theta0[:ng]
@@ -287,11 +304,29 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
         # second pass: weights from each channel's own residual scatter
         ev.sigma = np.maximum(np.array(channel_rms(sol.fun)), 1e-8)
         sol = least_squares(fun, sol.x, **opts)
-        result = _summarise(sol, ev, theta0, lo, scale, rms_before, channel_rms(sol.fun),
-                            calls[0])
+        return _summarise(sol, ev, theta0, lo, scale, rms_before, channel_rms(sol.fun),
+                          calls[0]), sol.x
+
+    try:
+        fits = [fit_from(theta0)]
+        begin = [theta0]
+        if starts > 1:
+            batch = _Batched(ev, lambda x: x, count)
+            for point in _other_starts(theta0, fits[0][1], lo, hi, ng, starts - 1, (
+                    lambda ths: [fun(th) for th in ths]) if stepwise else (
+                    lambda ths: batch(None, ths))):
+                fits.append(fit_from(point))
+                begin.append(point)
+        # the best by the residual in units of the nominal noise levels (each fit weighted its
+        # channels by its own scatter, so its costs are not comparable)
+        result, x = min(fits, key=lambda f: _misfit(f[0].rms_after))
+        result.evaluations = calls[0]
+        result.rms_before = fits[0][0].rms_before  # at the configuration's values
+        result.tried = [({n: float(v) for n, v in zip(names, th[:ng])}, f.rms_after)
+                        for th, (f, _) in zip(begin, fits)]
         many = None if stepwise else (lambda ths: [np.asarray(r) for r in
                                                    ev.residuals_many(ths)])
-        result.sensitivity = _sensitivity(fun, sol.x, ev, channel_rms, many)
+        result.sensitivity = _sensitivity(fun, x, ev, channel_rms, many)
         for name, (sz, sp) in result.sensitivity.items():
             if max(sz, sp) < NO_EFFECT:
                 result.not_identifiable[name] = (
@@ -302,6 +337,61 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
         if pool is not None:
             pool.shutdown()
     return result
+
+
+def _other_starts(theta0: np.ndarray, fitted: np.ndarray, lo: list[float], hi: list[float],
+                  ng: int, most: int, residuals) -> list[np.ndarray]:
+    """Where the fit from ``theta0`` ended in a local minimum: up to ``most`` starting points
+    that replay the bag closer than the fitted values ``fitted`` do, best first, each with the
+    hops' initial states of ``theta0`` (none: the fit is not beaten, nothing more is tried).
+    The :data:`SCREEN` points scale each parameter by a factor within [1/SCREEN_SPAN,
+    SCREEN_SPAN] of its given value (of 1 where it is near zero), on a scrambled Sobol sequence
+    with a fixed seed: the same bag gives the same fit. ``residuals`` maps a list of vectors to
+    their residual vectors."""
+    from scipy.stats import qmc
+
+    u = qmc.Sobol(ng, seed=0).random(SCREEN)
+    heads = np.maximum(np.abs(theta0[:ng]), 1.0) * SCREEN_SPAN ** (2.0 * u - 1.0)
+    heads = np.clip(heads, np.array(lo[:ng]), np.minimum(np.array(hi[:ng]), 1e300))
+    points = [np.concatenate([h, theta0[ng:]]) for h in (fitted[:ng], *heads)]
+    cost = [float(np.sum(np.square(r))) for r in residuals(points)]
+    better = sorted((c, i) for i, c in enumerate(cost[1:], 1) if c < cost[0])
+    return [points[i] for _, i in better[:most]]
+
+
+def _misfit(rms: tuple[float, float]) -> float:
+    """A fit's z and p residual RMS [m] in units of the nominal noise levels."""
+    return (rms[0] / NOMINAL_SIGMA[0]) ** 2 + (rms[1] / NOMINAL_SIGMA[1]) ** 2
+
+
+def correlation_time(res: np.ndarray, segments: Sequence[tuple[int, int]]) -> float:
+    """The integrated autocorrelation time (in samples) of the residuals, the larger of the two
+    channels': 1 + 2 * the sum of the autocorrelations of lag 1, 2, ... up to the first that is
+    not positive (Geyer's initial positive sequence), averaged over the hops by their length.
+    Independent errors give 1; errors shared over k samples about k. The Gauss-Newton
+    covariance assumes independent errors: multiplied by this, it holds for correlated ones
+    (the variance of a mean of n samples with correlation time k is that of n / k)."""
+    from scipy.signal import correlate
+
+    out = []
+    offset = 0
+    for channel in (0, 1):
+        total = weight = 0.0
+        offset = 0
+        for a, b in segments:
+            n = b - a
+            r = res[offset + channel * n:offset + (channel + 1) * n]
+            offset += 2 * n
+            r = r - r.mean()
+            acf = correlate(r, r, mode="full", method="fft")[n - 1:]
+            if n < 2 or acf[0] <= 0.0:
+                continue
+            acf = acf / acf[0]
+            cut = int(np.argmax(acf[1:] <= 0.0)) + 1 if np.any(acf[1:] <= 0.0) else n
+            total += n * (1.0 + 2.0 * float(np.sum(acf[1:cut])))
+            weight += n
+        out.append(total / weight if weight else 1.0)
+    return max(1.0, *out)
 
 
 def _summarise(sol, ev: Evaluator, theta0: np.ndarray, lo: list[float],
@@ -318,7 +408,10 @@ def _summarise(sol, ev: Evaluator, theta0: np.ndarray, lo: list[float],
     free = [i for i in range(jac.shape[1]) if i not in on_bound]
     jf = jac[:, free]
     m, n = jf.shape
-    s2 = 2.0 * sol.cost / max(m - n, 1)
+    # the residuals' variance, times how many neighbouring samples share each one's error (a
+    # replay's timing or model error spans many samples; quantisation noise hardly any)
+    tau = correlation_time(sol.fun, ev.segments)
+    s2 = 2.0 * sol.cost / max(m - n, 1) * tau
     cov_f = np.linalg.pinv(jf.T @ jf) * s2
     var = np.zeros(ng)
     corr = np.full((ng, ng), np.nan)
@@ -337,7 +430,7 @@ def _summarise(sol, ev: Evaluator, theta0: np.ndarray, lo: list[float],
                         "holds no evidence of it (or the model misses something it stands in for)")
         elif half > CI_LIMIT * max(abs(est[i]), 1e-3):
             why[nme] = (f"its 95 % interval is +-{half:.3g}, more than {CI_LIMIT:.0%} of the "
-                        "estimate: this run hardly excites it")
+                        "estimate: this run hardly excites it, or its misfit hides it")
         else:
             worst = max((k2 for k2 in gi if k2 != i), key=lambda k2: abs(corr[i, k2]),
                         default=None)
@@ -351,7 +444,7 @@ def _summarise(sol, ev: Evaluator, theta0: np.ndarray, lo: list[float],
         ci95={n: (float(v - 1.96 * s), float(v + 1.96 * s)) for n, v, s in zip(names, est, std)},
         not_identifiable=why, correlation=corr, rms_before=rms_before, rms_after=rms_after,
         sensitivity={}, hops=len(ev.segments), samples=m // 2, evaluations=calls,
-        segments=list(ev.segments), x0=sol.x[ng:].reshape(-1, 4))
+        segments=list(ev.segments), x0=sol.x[ng:].reshape(-1, 4), correlation_time=tau)
 
 
 def _sensitivity(fun, theta: np.ndarray, ev: Evaluator, channel_rms,

@@ -81,3 +81,50 @@ def test_the_batched_fit_gives_the_stepwise_fit_bit_for_bit():
                         workers=1)
     assert batched.estimate == stepwise.estimate
     assert (batched.x0 == stepwise.x0).all() and batched.evaluations == stepwise.evaluations
+
+
+def test_other_starts_are_tried_only_where_they_replay_closer_than_the_fit():
+    import numpy as np
+
+    from hopper_ident.identify import _other_starts
+
+    target = np.array([3.5, 2.5, 1.0, 8.0])
+    theta0 = np.array([5.0, 1.5, 0.1, 5.5, 0.7, 0.0, 0.01, 0.0])  # 4 parameters, one hop
+
+    def residuals(points):  # a bowl around the target, the hop's state ignored
+        return [p[:4] - target for p in points]
+
+    assert _other_starts(theta0, np.r_[target, theta0[4:]], [0.0] * 8, [np.inf] * 8, 4, 2,
+                         residuals) == []
+    stuck = np.r_[9.7, 0.3, 0.01, 5.4, theta0[4:]]  # a fit that ended far from the target
+    found = _other_starts(theta0, stuck, [0.0] * 8, [np.inf] * 8, 4, 2, residuals)
+    assert len(found) == 2
+    d = [float(np.linalg.norm(p[:4] - target)) for p in found]
+    assert d[0] <= d[1] < np.linalg.norm(stuck[:4] - target)
+    assert all((p[4:] == theta0[4:]).all() for p in found)  # the hops' states as given
+    # within the span: each parameter scaled by 1/4 to 4 (of 1 where it is near zero)
+    assert all((p[:4] >= 0.25 * np.maximum(theta0[:4], 1.0) - 1e-12).all() and
+               (p[:4] <= 4.0 * np.maximum(theta0[:4], 1.0) + 1e-12).all() for p in found)
+
+
+def test_a_start_count_out_of_range_is_refused():
+    run, _ = make_run(TRUE, 2.0)
+    with pytest.raises(IdentifyError, match=r"--starts = 0: allowed range is \[1, 16\]"):
+        identify(from_run(run, "synthetic"), HopperParams(), starts=0)
+
+
+def test_the_correlation_time_counts_the_samples_that_share_an_error():
+    import numpy as np
+
+    from hopper_ident.identify import correlation_time
+
+    rng = np.random.default_rng(0)
+    segs = [(0, 4000), (4000, 8000)]
+    white = rng.standard_normal(16000)
+    assert 0.8 < correlation_time(white, segs) < 1.3
+    # each error shared by 20 neighbouring samples (a moving average): about 20
+    shared = np.convolve(rng.standard_normal(16000 + 19), np.ones(20) / 20, mode="valid")
+    assert 15 < correlation_time(shared, segs) < 25
+    # the larger channel's counts: z white, p shared
+    mixed = np.concatenate([white[:4000], shared[:4000], white[4000:8000], shared[4000:8000]])
+    assert 15 < correlation_time(mixed, segs) < 25

@@ -152,14 +152,21 @@ class CanLink:
         with self.cond:
             return self.latest.get((axis, cmd))
 
-    def wait(self, key: tuple[int, int], after: float, timeout: float,
-             table: str = "latest") -> bytes | None:
-        """The data of frame ``key`` received after monotonic time ``after``, waiting up to
-        ``timeout`` s; None if none came."""
+    def wait(self, key: tuple[int, int], after: float, timeout: float) -> bytes | None:
+        """The data of frame ``key`` = (axis, command) received after monotonic time ``after``,
+        waiting up to ``timeout`` s; None if none came."""
+        return self._wait(self.latest, key, after, timeout)
+
+    def wait_sdo(self, key: tuple[int, int], after: float, timeout: float) -> bytes | None:
+        """:meth:`wait` for the SDO reply ``key`` = (axis, endpoint id)."""
+        return self._wait(self.sdo, key, after, timeout)
+
+    def _wait(self, table: dict, key: tuple[int, int], after: float,
+              timeout: float) -> bytes | None:
         end = time.monotonic() + timeout
         with self.cond:
             while True:
-                got = getattr(self, table).get(key)
+                got = table.get(key)
                 if got is not None and got[1] > after:
                     return got[0]
                 left = end - time.monotonic()
@@ -217,7 +224,7 @@ class ODriveCan(MotorController):
         endpoint, kind = self._sdo_id(name)
         t = time.monotonic()
         self.link.send(axis, ocan.RX_SDO, ocan.encode_sdo(ocan.SDO_READ, endpoint, kind))
-        raw = self.link.wait((axis, endpoint), t, self.REPLY_TIMEOUT, "sdo")
+        raw = self.link.wait_sdo((axis, endpoint), t, self.REPLY_TIMEOUT)
         if raw is None:
             self.counts["sdo_timeouts"] += 1
             raise oa.ProtocolError(f"no TxSdo answer for {name} (node "

@@ -92,6 +92,15 @@ def _driver_graph(g: Graph, board: dict, diags: list) -> dict:
     return procs
 
 
+def _armed(g: Graph, diags: list) -> tuple[int, dict]:
+    """Once the driver says it is armed: where its "armed" state is in :func:`_states`, and its
+    report then. A fault test counts from here: on CAN a fresh clone once lost the heartbeat for
+    0.35 s three seconds after connecting, disarmed, before the test's fault began (the driver
+    reconnected and armed as it should)."""
+    assert g.spin_until(lambda: _states(diags)[-1:] == ["armed"], timeout=30), _states(diags)
+    return len(_states(diags)) - 1, _diag(diags)
+
+
 def _arm(g: Graph, diags: list, procs: dict) -> None:
     """~/arm until it succeeds: over a lossy link (--drop) an arm can fail, and before the
     driver has seen the controller's publisher it refuses (each time saying why)."""
@@ -279,15 +288,16 @@ def test_on_can_a_bus_off_goes_safe_and_a_killed_driver_leaves_the_motor_idle(tm
 
     with _fault_graph(tmp_path, "--bus-off-at", "8", "--bus-off-for", "2", can=True) as (
             g, board, diags, sensors, procs):
-        assert g.spin_until(lambda: "disconnected" in _states(diags), timeout=30), \
+        start, base = _armed(g, diags)
+        assert g.spin_until(lambda: "disconnected" in _states(diags)[start:], timeout=30), \
             _states(diags)
         assert g.spin_until(lambda: _states(diags)[-1] == "disarmed", timeout=30), \
             _states(diags)
-        states = _states(diags)
-        assert "armed" in states[:states.index("disconnected")]
-        assert "armed" not in states[states.index("disconnected"):]  # not by itself
+        states = _states(diags)[start:]
+        assert "armed" not in states[states.index("disconnected"):], states  # not by itself
         d = _diag(diags)
-        assert int(d["link_lost"]) == 1 and int(d["connects"]) == 2, d
+        assert int(d["link_lost"]) == int(base["link_lost"]) + 1, (base, d)
+        assert int(d["connects"]) == int(base["connects"]) + 1, (base, d)
         assert "no heartbeat" in d["last_error"], d
         assert "WATCHDOG_TIMER_EXPIRED" in d["device_errors"], d  # idled while off the bus
         _arm(g, diags, procs)

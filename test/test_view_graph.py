@@ -74,12 +74,15 @@ def test_a_foxglove_client_subscribes_and_decodes_the_contract_and_the_markers(g
         figures = [deserialize_message(b, MarkerArray) for b in got[2]]
         assert len(samples) >= 200 and len(figures) >= 5
         stamps = [s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 for s in samples]
-        assert all(b > a for a, b in zip(stamps, stamps[1:])), "samples out of order"
+        bad = [(i, a, b) for i, (a, b) in enumerate(zip(stamps, stamps[1:])) if not b > a]
+        assert not bad, f"samples out of order (index, stamp, next) of {len(stamps)}: {bad[:5]}"
         assert all(0.3 < s.body_height < 1.5 for s in samples)
         for f in figures:
             assert [m.ns for m in f.markers] == ["hopper"] * 6
             assert {m.header.frame_id for m in f.markers} == {"world"}
-        assert _subscribers(graph, "/hopper/sensors") == 1
+        # while viewed, the view listens (this process learns of its reader by discovery,
+        # which a loaded host has delayed past the 200 samples)
+        assert graph.spin_until(lambda: _subscribers(graph, "/hopper/sensors") == 1, 10)
     graph.spin_until(lambda: _subscribers(graph, "/hopper/sensors") == 0, 10)
     assert _subscribers(graph, "/hopper/sensors") == 0, "the view kept listening"
     assert graph.stop(view) == 0, view.stderr()

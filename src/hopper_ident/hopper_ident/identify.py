@@ -367,14 +367,13 @@ def _misfit(rms: tuple[float, float]) -> float:
 def correlation_time(res: np.ndarray, segments: Sequence[tuple[int, int]]) -> float:
     """The integrated autocorrelation time (in samples) of the residuals, the larger of the two
     channels': 1 + 2 * the sum of the autocorrelations of lag 1, 2, ... up to the first that is
-    not positive (Geyer's initial positive sequence), averaged over the hops by their length.
+    not positive (where the estimate turns to noise), averaged over the hops by their length.
     Independent errors give 1; errors shared over k samples about k. The Gauss-Newton
     covariance assumes independent errors: multiplied by this, it holds for correlated ones
     (the variance of a mean of n samples with correlation time k is that of n / k)."""
     from scipy.signal import correlate
 
     out = []
-    offset = 0
     for channel in (0, 1):
         total = weight = 0.0
         offset = 0

@@ -19,6 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from graph_harness import EMULATED_BOARD, Graph
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from hopper_bringup.launcher import write_overrides
 from hopper_msgs.msg import HopSummary, LegSensors
 
 pytestmark = pytest.mark.skipif(
@@ -115,7 +116,8 @@ def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_p
     bag = tmp_path / "bag"
     runs = {
         "plant": tools.start("run", "hopper_sim", "plant", "--ros-args", "--params-file", cfg,
-                             "-p", "timing_mode:=realtime"),
+                             "--params-file", str(write_overrides(
+                                 tmp_path, {"plant": {"timing_mode": "realtime"}}))),
         "estimator": tools.start("run", "hopper_control", "estimator", "--ros-args",
                                  "--params-file", cfg),
         "controller": tools.start("run", "hopper_control", "controller", "--ros-args",

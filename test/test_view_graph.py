@@ -41,10 +41,15 @@ def _subscribers(g: Graph, topic: str) -> int:
 
 def test_a_foxglove_client_subscribes_and_decodes_the_contract_and_the_markers(graph):
     from hopper_bringup.config import default_config
+    from hopper_bringup.launcher import write_overrides
 
     cfg = str(default_config())
     port = _free_port()
-    graph.start("hopper_sim", "plant", "--params-file", cfg, "-p", "timing_mode:=realtime")
+    # realtime from a second file: a -p after --params-file does not beat the file's plant
+    # section (the plant then ran lockstep, and sent its first sample again when the view's
+    # reader matched late)
+    realtime = str(write_overrides(graph.tmp, {"plant": {"timing_mode": "realtime"}}))
+    graph.start("hopper_sim", "plant", "--params-file", cfg, "--params-file", realtime)
     graph.start("hopper_control", "estimator", "--params-file", cfg)
     graph.start("hopper_control", "controller", "--params-file", cfg)
     view = graph.start("hopper_bag", "view", "--params-file", cfg, "-p", f"port:={port}")
@@ -75,7 +80,9 @@ def test_a_foxglove_client_subscribes_and_decodes_the_contract_and_the_markers(g
         assert len(samples) >= 200 and len(figures) >= 5
         stamps = [s.header.stamp.sec + s.header.stamp.nanosec * 1e-9 for s in samples]
         bad = [(i, a, b) for i, (a, b) in enumerate(zip(stamps, stamps[1:])) if not b > a]
-        assert not bad, f"samples out of order (index, stamp, next) of {len(stamps)}: {bad[:5]}"
+        assert not bad, (f"samples out of order (index, stamp, next) of {len(stamps)}: "
+                         f"{bad[:5]}; first stamps {stamps[:8]}; plant's log: "
+                         f"{graph.procs[0].stderr()[-1500:]}")
         assert all(0.3 < s.body_height < 1.5 for s in samples)
         for f in figures:
             assert [m.ns for m in f.markers] == ["hopper"] * 6

@@ -79,8 +79,9 @@ class Recorder(Node):
         # a lockstep plant that waits for a recorder starts on its first report: the recorder
         # says "ready" (a report of sample time 0) until it reads a writer on every stream of
         # the chain it records, so that no stream's first samples go out before it listens
-        self.chain = [s for s, t in zip(self.hot_subscriptions, topics) if t in CHAIN]
-        self.topics = list(topics)
+        # (topic, subscription) of the chain's streams it records, in the chain's order
+        self.chain = sorted(((t, s) for t, s in zip(topics, self.hot_subscriptions)
+                             if t in CHAIN), key=lambda ts: CHAIN.index(ts[0]))
         self.types = {t: msg_class(known[t]) for t in topics}
         # writers in this process (composed nodes), by topic; set by hopper_runtime.loop: they
         # hand their bytes over in the process and stop with the recorder, so are not waited for
@@ -89,7 +90,7 @@ class Recorder(Node):
         self.get_logger().info(f"recording {len(topics)} topics into {out}")
 
     def say_ready(self) -> None:
-        if self.sensor_count == 0 and all(s.get_publisher_count() for s in self.chain):
+        if self.sensor_count == 0 and all(s.get_publisher_count() for _, s in self.chain):
             self.pub_progress.publish(Time())
 
     def on_exit(self) -> None:
@@ -105,8 +106,7 @@ class Recorder(Node):
         writer has answered the newest sensor sample, or ``drain_limit`` passes (said in the
         log). Stop the recorder before the nodes it records: a writer that is gone repairs
         nothing (hopper_bag.drain)."""
-        chain = sorted(((t, s) for t, s in zip(self.topics, self.hot_subscriptions)
-                        if t in CHAIN), key=lambda ts: CHAIN.index(ts[0]))
+        chain = self.chain
         if len(chain) < 2:
             return
         takes = [(take_one(s), s.callback) for s in self.hot_subscriptions]

@@ -95,9 +95,8 @@ class Driver(Node):
         """One sample, and on a board that sends its cycles by itself (CAN) every further cycle
         already received: after a late tick each cycle still gets its sample and command."""
         self.tick_once()
-        pending = getattr(self.core.device, "pending", None)
-        for _ in range(8):
-            if pending is None or not self.core.connected or not pending():
+        for _ in range(self.core.device.pending()):  # the backlog now, not what comes on
+            if not self.core.connected:
                 return
             self.tick_once()
 

@@ -71,6 +71,11 @@ class MotorController(ABC):
     @abstractmethod
     def status(self) -> DeviceStatus: ...
 
+    def pending(self) -> int:
+        """Device cycles received and not yet read (a board that sends its estimates by
+        itself keeps them); 0 for a device that is read on request."""
+        return 0
+
 
 class SerialLink:
     """Lines over a serial port (pyserial): write a request, read one reply line."""

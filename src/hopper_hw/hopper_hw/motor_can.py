@@ -38,6 +38,8 @@ class CanLink:
     """A python-can bus with the newest frame of each (axis, command) kept by a listener
     thread; waits are on a condition the listener signals."""
 
+    MAX_CYCLES = 8  # device cycles kept for a driver that was late (8 ms at 1 kHz)
+
     def __init__(self, interface: str, channel: str, node_id: int, bus: Any = None) -> None:
         if not 0 <= node_id <= 62:
             raise ValueError(f"node_id = {node_id}: allowed range is [0, 62] (the body "
@@ -114,8 +116,6 @@ class CanLink:
             self.cond.notify_all()
         if whole and self.on_estimate:
             self.on_estimate()
-
-    MAX_CYCLES = 8  # device cycles kept for a driver that was late (8 ms at 1 kHz)
 
     def take_cycle(self, timeout: float) -> tuple[bytes, bytes, int, float] | None:
         """The oldest cycle not yet taken, waiting up to ``timeout`` s for one; None if none

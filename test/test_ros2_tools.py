@@ -19,7 +19,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from graph_harness import EMULATED_BOARD, Graph
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from hopper_bringup.launcher import write_overrides
 from hopper_msgs.msg import HopSummary, LegSensors
 
 pytestmark = pytest.mark.skipif(
@@ -115,9 +114,9 @@ def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_p
     cfg = _config()
     bag = tmp_path / "bag"
     runs = {
-        "plant": tools.start("run", "hopper_sim", "plant", "--ros-args", "--params-file", cfg,
-                             "--params-file", str(write_overrides(
-                                 tmp_path, {"plant": {"timing_mode": "realtime"}}))),
+        # in lockstep, as the configuration has it: a gain set while hopping then shows in
+        # the next five hops (in realtime a late period upset a hop, and the climb took longer)
+        "plant": tools.start("run", "hopper_sim", "plant", "--ros-args", "--params-file", cfg),
         "estimator": tools.start("run", "hopper_control", "estimator", "--ros-args",
                                  "--params-file", cfg),
         "controller": tools.start("run", "hopper_control", "controller", "--ros-args",

@@ -95,13 +95,15 @@ def test_run_record_writes_a_complete_bag(tmp_path):
     counts = {t["topic_metadata"]["name"]: t["message_count"]
               for t in meta["topics_with_message_count"]}
     assert counts["/hopper/sensors"] >= 2000 and counts["/hopper/hop_summary"] >= 3
-    # the plant waited for the recorder: the bag starts with the drop (the first sample)
+    # the plant waited for the recorder, and the chain's first answers for it to listen: the
+    # bag starts with the drop (the first sample) on every stream of the chain
     from rosbags.highlevel import AnyReader
 
     with AnyReader([bag]) as reader:
-        first = next(reader.deserialize(raw, c.msgtype) for c, _t, raw in reader.messages()
-                     if c.topic == "/hopper/sensors")
-    assert (first.header.stamp.sec, first.header.stamp.nanosec) == (0, 0)
+        for topic in ("/hopper/sensors", "/hopper/state", "/hopper/torque_command"):
+            first = next(reader.deserialize(raw, c.msgtype) for c, _t, raw in reader.messages()
+                         if c.topic == topic)
+            assert (first.header.stamp.sec, first.header.stamp.nanosec) == (0, 0), topic
     # with a recorder, --cpus auto leaves every process where the kernel puts it
     assert not any("pinned to CPU" in _logs(out, n)
                    for n in ("recorder", "plant", "estimator", "controller"))

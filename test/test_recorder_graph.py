@@ -24,8 +24,8 @@ def _record(tmp_path, seconds: float, kill_recorder: bool = False):
     assert g.spin_until(lambda: g.rcl().count_subscribers("/hopper/sensors") >= 1, timeout=30)
     procs = [g.start("hopper_sim", "plant", "--params-file", cfg,  # estimator and recorder
                      "-p", "wait_for_subscribers:=2", "-p", "wait_for_recorder:=true")]
-    procs += [g.start("hopper_control", n, "--params-file", cfg) for n in
-              ("estimator", "controller")]
+    procs += [g.start("hopper_control", n, "--params-file", cfg,  # the next node and the
+                      "-p", "wait_for_subscribers:=2") for n in ("estimator", "controller")]
     assert g.spin_until(lambda: truth and truth[-1].header.stamp.sec >= seconds, timeout=120)
     if kill_recorder:
         g.kill(rec)  # mid-run, no chance to finish the file
@@ -62,28 +62,33 @@ def test_recorded_bag_reads_back_with_rosbags_complete(recorded_bag):
     for source in ([bag], [bag / "run1_0.mcap"]):  # as a rosbag2 directory and as bare MCAP
         with AnyReader(source) as reader:
             seen: dict[str, int] = {}
-            stamps = []
+            chain: dict[str, list[int]] = {t: [] for t in (
+                "/hopper/sensors", "/hopper/state", "/hopper/torque_command")}
             for conn, _t, raw in reader.messages():
                 msg = reader.deserialize(raw, conn.msgtype)  # custom types from the bag itself
                 seen[conn.topic] = seen.get(conn.topic, 0) + 1
+                if conn.topic in chain:
+                    chain[conn.topic].append(msg.header.stamp.sec * 10**9
+                                             + msg.header.stamp.nanosec)
                 if conn.topic == "/hopper/sensors":
-                    stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
                     assert 0.0 < msg.body_height < 1.0
+            stamps = chain["/hopper/sensors"]
         assert seen == {k: v for k, v in counts.items() if v}, (seen, counts)
         # nothing lost: every 1 ms sample from the first recorded to the last is there
         assert len(stamps) > 3500
         assert all(b - a == 1_000_000 for a, b in zip(stamps, stamps[1:]))
-    # the other 1 kHz streams are complete too: one message per sample, same counts
-    # one message per sample on every 1 kHz stream of the plant. The plant's very last sample
-    # may miss the bag on one of its topics: the plant is stopped first, and a reliable writer
-    # that is destroyed while the busy recorder has not yet acknowledged drops what it holds
-    # (seen once in about ten runs). Everything before it is exact: see the contiguity above.
+    # one message per sample on every 1 kHz stream of the plant, to the last: a stopping node
+    # waits for the busy recorder to acknowledge before its writers go
     n_s = counts["/hopper/sensors"]
     for topic in ("/hopper/sim/truth", "/joint_states", "/clock"):
-        assert abs(counts[topic] - n_s) <= 1, (topic, counts[topic], n_s)
-    # the estimator answers every sample but perhaps the one in flight when the graph stopped
-    assert counts["/hopper/sensors"] - 1 <= counts["/hopper/state"] <= counts["/hopper/sensors"]
-    assert counts["/hopper/torque_command"] >= counts["/hopper/state"] - 5
+        assert counts[topic] == n_s, (topic, counts[topic], n_s)
+    # the chain answers every sample from the very first (its first answer waits until the
+    # recorder listens), but perhaps the last, in flight when the graph stopped
+    assert stamps[0] == 0
+    for topic in ("/hopper/state", "/hopper/torque_command"):
+        answers = chain[topic]
+        assert len(stamps) - 1 <= len(answers) and answers == stamps[:len(answers)], (
+            topic, len(answers), len(stamps), sorted(set(stamps) - set(answers))[:5])
     assert counts["/hopper/plant_info"] == 1 and counts["/hopper/hop_summary"] >= 3
 
 
@@ -202,8 +207,8 @@ def test_a_stalled_recorder_holds_the_lockstep_plant_and_loses_nothing(tmp_path)
         assert g.spin_until(lambda: g.rcl().count_subscribers("/hopper/sensors") >= 1, 30)
         procs = [g.start("hopper_sim", "plant", "--params-file", cfg,
                          "-p", "wait_for_subscribers:=2", "-p", "wait_for_recorder:=true")]
-        procs += [g.start("hopper_control", n, "--params-file", cfg) for n in
-                  ("estimator", "controller")]
+        procs += [g.start("hopper_control", n, "--params-file", cfg,
+                          "-p", "wait_for_subscribers:=2") for n in ("estimator", "controller")]
 
         def sim_t() -> float:
             return truth[-1].header.stamp.sec + truth[-1].header.stamp.nanosec * 1e-9 \
@@ -307,3 +312,66 @@ def test_a_stopped_recorder_waits_for_the_chain_to_answer_the_newest_sample(tmp_
     assert counts["/hopper/state"] == (100 if answered else 50), counts
     said = "/hopper/state not answering the newest /hopper/sensors sample" in rec.stderr()
     assert said != answered, rec.stderr()
+
+
+def test_a_stopping_node_waits_for_a_frozen_reader_to_acknowledge(tmp_path):
+    """A node's exit waits (up to its limit) for every reader of its reliable writers to
+    acknowledge; what a frozen recorder had not yet acknowledged reaches the bag once it runs
+    again, and while it is frozen the wait names the topic."""
+    import os
+
+    from hopper_runtime.node import deliver
+
+    bag = tmp_path / "acked"
+    g = Graph(tmp_path)
+    try:
+        rec = g.start("hopper_bag", "recorder", "-p", f"output:={bag}")
+        pubs = _chain_writers(g)
+        assert g.spin_until(lambda: all(p.get_subscription_count() for p in pubs.values()), 30)
+        assert deliver([g.rcl()], 5.0) == []  # nothing sent, nothing to wait for
+        os.kill(rec.popen.pid, signal.SIGSTOP)
+        try:
+            _publish(pubs["/hopper/sensors"], range(20))
+            assert deliver([g.rcl()], 0.5) == ["/hopper/sensors"]
+        finally:
+            os.kill(rec.popen.pid, signal.SIGCONT)
+        assert deliver([g.rcl()], 10.0) == []
+        for pub in pubs.values():  # gone at once, as when the node's process exits
+            g.rcl().destroy_publisher(pub)
+        g.stop(rec, timeout=20)
+    finally:
+        g.close()
+    assert _counts(bag).get("/hopper/sensors") == 20
+
+
+def test_the_estimators_first_answer_waits_for_every_reader_it_is_told_of(tmp_path):
+    """With ``wait_for_subscribers:=2`` a sample that comes while one reader matches the state
+    writer is not answered; once a second matches, the next is. A bad count is refused."""
+    from hopper_bringup.config import default_config
+
+    cfg = str(default_config())
+    g = Graph(tmp_path)
+    try:
+        est = g.start("hopper_control", "estimator", "--params-file", cfg,
+                      "-p", "wait_for_subscribers:=2")
+        bad = g.start("hopper_control", "controller", "--params-file", cfg,
+                      "-p", "wait_for_subscribers:=17", expect=2)
+        first = g.collect(HopperState, "/hopper/state")
+        sensors = _chain_writers(g)["/hopper/sensors"]
+        assert g.spin_until(lambda: sensors.get_subscription_count() >= 1
+                            and g.rcl().count_publishers("/hopper/state") >= 1, 30)
+        _publish(sensors, [0])
+        assert not g.spin_until(lambda: bool(first), 1.0)  # held: one reader of two
+        second = g.collect(HopperState, "/hopper/state")
+        for ms in range(1, 300):  # until the estimator's writer has matched the second too
+            _publish(sensors, [ms])
+            if g.spin_until(lambda: bool(second), 0.1):
+                break
+        g.spin_until(lambda: len(first) == len(second), 5.0)
+        # the first answer went to both readers: neither heard anything before the other
+        assert second and [m.header.stamp for m in first] == [m.header.stamp for m in second]
+        assert bad.popen.wait(timeout=60) == 2
+        assert "wait_for_subscribers = 17: allowed range is [0, 16]" in bad.stderr()
+    finally:
+        g.close()
+    assert est.returncode == 0

@@ -122,6 +122,8 @@ def node_specs(params_file: str | Path, controller: str, seed: int,
                 overrides["wait_for_recorder"] = True
         if exe == "controller":
             overrides["law"] = controller
+        if exe in ("estimator", "controller") and record:
+            overrides["wait_for_subscribers"] = 2  # the next node and the recorder
         specs.append({"package": pkg, "executable": exe, "name": exe,
                       "parameters": [str(params_file), overrides]})
     if view is not None:  # off the control chain: never pinned with it

@@ -85,6 +85,20 @@ def declare(node, name: str, default, description: str, lo: float | None = None,
     return node.declare_parameter(name, default, desc).value
 
 
+def declare_first_answer_hold(node) -> int:
+    """The ``wait_for_subscribers`` parameter of a node of the chain (estimator, controller):
+    its first answer waits until this many readers match its hot writer. A reader knows a
+    writer before the writer knows the reader (discovery goes both ways, each on its own), so
+    a recorder that listens to every stream (``hopper_bag`` says "ready" then) can still miss
+    the first answer of a writer that has not yet matched it; not answered, a lockstep plant
+    sends that sample again (``hopper_sim.plant_core.SEND_AGAIN_AFTER``)."""
+    n = declare(node, "wait_for_subscribers", 0, "hold the first answer until this many "
+                "readers match the hot writer (0-16; 0: do not hold; ./hopper run --record "
+                "sets 2, the next node and the recorder)")
+    if not isinstance(n, int) or not 0 <= n <= 16:
+        fail(node, ValueError(f"wait_for_subscribers = {n}: allowed range is [0, 16]"))
+    return n
+
 
 def apply_cpus(node, pin: bool = True) -> bool:
     """The ``cpus`` parameter every hopper node has: pin the node's process to those CPUs
@@ -127,6 +141,29 @@ def apply_rt_priority(node, apply: bool = True) -> bool:
         return False
     node.get_logger().info(f"SCHED_FIFO priority {prio}")
     return True
+
+
+DELIVER_LIMIT = 3.0  # s, that a stopping process waits for its readers' acknowledgements
+
+
+def deliver(nodes: list, limit: float) -> list[str]:
+    """Wait, at most ``limit`` s in all, until every reader of the nodes' reliable writers has
+    acknowledged what they published; return the topics still waiting. A reliable writer that
+    is destroyed drops what a busy reader has not yet received, and the reader holds back
+    everything after that gap, so a recorder still behind would lose the stopping node's last
+    messages."""
+    import time
+
+    from rclpy.duration import Duration
+
+    deadline = time.monotonic() + limit
+    waiting = []
+    for node in nodes:
+        for pub in node.publishers:
+            left = max(deadline - time.monotonic(), 0.0)
+            if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+                waiting.append(pub.topic_name)
+    return waiting
 
 
 def spin(factory, args: list[str] | None = None) -> None:
@@ -185,7 +222,12 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
         for node in nodes:
             getattr(node, "on_exit", lambda: None)()
         if nodes:
-            time.sleep(0.2)  # let the reliable writers deliver what they last sent
+            unacked = deliver(nodes, DELIVER_LIMIT)
+            if unacked:
+                nodes[0].get_logger().warning(
+                    f"exit: {', '.join(unacked)} not acknowledged by every reader within "
+                    f"{DELIVER_LIMIT:g} s; a reader that was behind misses the last messages")
+            time.sleep(0.2)  # the best-effort writers: what they last sent leaves the host
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()

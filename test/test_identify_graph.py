@@ -93,14 +93,16 @@ def test_identify_works_unchanged_on_a_hardware_driver_bag(tmp_path):
     assert res.returncode == 0 and "restarted every apex" in res.stdout, res.stderr[-2000:]
     # the driver noted when it wrote each torque, and the replay plays each from then on: with
     # the emulator's own model, the hops restarted at their apexes retrace it to a fraction of
-    # a millimetre (0.13 mm on a quiet 12 s run, 0.52 mm once in a fresh clone; with the
-    # samples' period convention and a lag search: about 2 mm)
+    # a millimetre on a quiet machine (0.2-0.3 mm). The emulated board runs in real time beside
+    # the driver, so a loaded machine moves its physics (1.09 mm once in a fresh clone). The
+    # same bag replayed with every torque 10 % low is off by 2.1 mm, with the sign turned by
+    # 13 mm (writes taken 10 ms late: 0.9 mm, which this does not tell apart)
     from hopper_ident.analysis import load
 
     assert load(bag).applied is not None and len(load(bag).applied) > 2000
     line = next(ln for ln in res.stdout.splitlines() if "restarted every apex" in ln)
     rms_mm = float(line.split("RMS error")[1].split("mm")[0])
-    assert rms_mm < 1.0, line
+    assert rms_mm < 1.6, line
 
 
 def test_identify_says_what_a_bag_lacks(tmp_path):

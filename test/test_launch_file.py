@@ -24,6 +24,28 @@ def test_run_starts_exactly_the_specs_executables_with_their_overrides(tmp_path)
     assert cmds[0][1][1:3] == ["--nodes", "plant,estimator,controller"]
 
 
+def test_recording_in_lockstep_holds_every_first_answer_for_the_recorder(tmp_path):
+    """With a recorder the plant waits for two readers and the recorder's word, and the
+    estimator's and controller's first answers wait for two readers each; on hardware (real
+    time) only the plant-side rules of the driver apply."""
+    from hopper_bringup.config import default_config
+
+    def overrides(**kw) -> dict:
+        return {s["name"]: s["parameters"][1] for s in
+                node_specs(default_config(), "paper", 1, record=tmp_path / "bag", **kw)
+                if s["name"] != "recorder"}
+
+    sim = overrides()
+    assert sim["plant"]["wait_for_subscribers"] == 2 and sim["plant"]["wait_for_recorder"]
+    assert sim["estimator"]["wait_for_subscribers"] == 2
+    assert sim["controller"]["wait_for_subscribers"] == 2
+    hw = overrides(plant="hardware", port="/dev/null")
+    assert "wait_for_subscribers" not in hw["estimator"]
+    assert "wait_for_subscribers" not in hw["controller"]
+    assert "wait_for_subscribers" not in {k for s in node_specs(default_config(), "paper", 1)
+                                          for k in s["parameters"][1]}
+
+
 def test_a_bad_controller_or_plant_is_refused_with_the_allowed_values():
     import pytest
 

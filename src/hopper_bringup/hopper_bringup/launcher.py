@@ -122,8 +122,10 @@ def node_specs(params_file: str | Path, controller: str, seed: int,
                 overrides["wait_for_recorder"] = True
         if exe == "controller":
             overrides["law"] = controller
-        if exe in ("estimator", "controller") and record:
-            overrides["wait_for_subscribers"] = 2  # the next node and the recorder
+        if exe in ("estimator", "controller") and record and lockstep:
+            # the next node and the recorder (a lockstep plant sends the sample again; in
+            # realtime an unanswered sample would be a period without control)
+            overrides["wait_for_subscribers"] = 2
         specs.append({"package": pkg, "executable": exe, "name": exe,
                       "parameters": [str(params_file), overrides]})
     if view is not None:  # off the control chain: never pinned with it

@@ -93,8 +93,8 @@ def declare_first_answer_hold(node) -> int:
     the first answer of a writer that has not yet matched it; not answered, a lockstep plant
     sends that sample again (``hopper_sim.plant_core.SEND_AGAIN_AFTER``)."""
     n = declare(node, "wait_for_subscribers", 0, "hold the first answer until this many "
-                "readers match the hot writer (0-16; 0: do not hold; ./hopper run --record "
-                "sets 2, the next node and the recorder)")
+                "readers match the hot writer (0-16; 0: do not hold; in lockstep "
+                "./hopper run --record sets 2, the next node and the recorder)")
     if not isinstance(n, int) or not 0 <= n <= 16:
         fail(node, ValueError(f"wait_for_subscribers = {n}: allowed range is [0, 16]"))
     return n

@@ -26,6 +26,8 @@ from hopper_sim.plant_core import PlantConfig, PlantCore
 
 FRAME = rc.FRAME_ID.encode()
 STEP_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
 class Plant(Node):
     def __init__(self, **options) -> None:
         super().__init__("plant", **options)

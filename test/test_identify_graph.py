@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from graph_harness import EMULATED_BOARD, run_cli
@@ -99,7 +100,12 @@ def test_identify_works_unchanged_on_a_hardware_driver_bag(tmp_path):
     # 13 mm (writes taken 10 ms late: 0.9 mm, which this does not tell apart)
     from hopper_ident.analysis import load
 
-    assert load(bag).applied is not None and len(load(bag).applied) > 2000
+    # every write recorded through the run, in order. Realtime: their number follows the load
+    # (a quiet 4 s run: 2,220 writes for 2,512 samples; beside two busy loops: 1,971 for 2,157)
+    run = load(bag)
+    assert run.applied is not None and len(run.applied) > 0.25 * len(run.t), len(run.t)
+    assert run.t[0] <= run.applied[0, 0] and run.applied[-1, 0] <= run.t[-1] + 0.1
+    assert np.all(np.diff(run.applied[:, 0]) >= 0)
     line = next(ln for ln in res.stdout.splitlines() if "restarted every apex" in ln)
     rms_mm = float(line.split("RMS error")[1].split("mm")[0])
     assert rms_mm < 1.6, line

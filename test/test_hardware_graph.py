@@ -212,10 +212,14 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
     the simulator plant's over the same 20 s."""
     params, a_sim = swap_params
     kind, firmware = transport.split("-")
-    for attempt in range(2):
-        # one retry (the failure message shows the first run): a host that starves the driver
-        # for 50 ms times its write out and it goes safe, as on a real leg (docs/limitations.md;
-        # the emulator stalling inside a batch of lines no longer counts as a disarm)
+    tries = 3
+    for attempt in range(tries):
+        # up to two retries (each said in the run's summary; every run's output is kept in its
+        # try folder, the first in the failure message): a host that starves the driver for
+        # 50 ms times its write out and it goes safe, as on a real leg (docs/limitations.md;
+        # the emulator stalling inside a batch of lines no longer counts as a disarm). A quiet
+        # run hops 40-42 times in the 20 s; fewer than 30 is a run the host disturbed (seen in
+        # about one whole-suite run in two, on the ASCII 0.6.11 case, and passed on the retry)
         (tmp_path / f"try{attempt}").mkdir()
         if kind == "can":
             emu, board = _can_emulator(tmp_path / f"try{attempt}")
@@ -227,6 +231,7 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
             hw = _run(["--plant", "hardware", *flags, "--arm", "--params", str(params)], 20)
         finally:
             _stop(emu)
+        (tmp_path / f"try{attempt}" / "run.log").write_text(hw.stdout + hw.stderr)
         if attempt == 0:
             first = hw.stdout
         # the launcher prints the driver's state every 2 s: disarmed *after* armed is the case
@@ -239,11 +244,14 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
         few = sum(ln.startswith("hop ") for ln in hw.stdout.splitlines()) < 30
         if not (disarmed or few):
             break
-        if attempt == 0:  # said in the run's summary, so that a retry is never silent
+        if attempt < tries - 1:  # said in the run's summary, so that a retry is never silent
             import warnings
 
-            why = "the driver was disarmed after arming" if disarmed else "fewer than 30 hops"
-            warnings.warn(f"swap run ({transport}): {why}; retrying once", stacklevel=1)
+            n_hops = sum(ln.startswith("hop ") for ln in hw.stdout.splitlines())
+            why = ("the driver was disarmed after arming" if disarmed
+                   else f"{n_hops} hops, fewer than 30")
+            warnings.warn(f"swap run ({transport}), try {attempt + 1}: {why}; retrying "
+                          f"(output: {tmp_path / f'try{attempt}' / 'run.log'})", stacklevel=1)
     a_hw = _steady_apex(hw)
     hops = [ln for ln in hw.stdout.splitlines() if ln.startswith("hop ")]
     apex = [float(ln.split("apex")[1].split("m")[0]) for ln in hops[-5:]]

@@ -48,6 +48,11 @@ def _graph(plant_overrides: dict, cpus: str = "", composed: bool = False, rt: in
     return g
 
 
+def diag_values(diags: list) -> dict[str, str]:
+    """The values of the plant's newest /diagnostics message ({} before the first)."""
+    return {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}
+
+
 def lockstep(seconds: float, cpus: str = "", composed: bool = False) -> float:
     """Steps per second of a lockstep graph, from the plant's sim_time on /diagnostics."""
     from diagnostic_msgs.msg import DiagnosticArray
@@ -57,8 +62,7 @@ def lockstep(seconds: float, cpus: str = "", composed: bool = False) -> float:
         diags = g.collect(DiagnosticArray, "/diagnostics")
 
         def sim_time() -> float:
-            vals = {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}
-            return float(vals.get("sim_time", 0.0))
+            return float(diag_values(diags).get("sim_time", 0.0))
 
         assert g.spin_until(lambda: sim_time() > 0.5, timeout=60)
         t0, s0 = time.monotonic(), sim_time()
@@ -79,7 +83,7 @@ def realtime(seconds: float, cpus: str = "", rt: int = 0) -> dict[str, str]:
         diags = g.collect(DiagnosticArray, "/diagnostics")
 
         def vals() -> dict[str, str]:
-            return {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}
+            return diag_values(diags)
 
         assert g.spin_until(lambda: float(vals().get("sim_time", 0)) > 1.0, timeout=60)
         start = vals()

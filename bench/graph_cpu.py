@@ -19,7 +19,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_graph import _graph
+from bench_graph import _graph, diag_values
 
 TICK = os.sysconf("SC_CLK_TCK")
 
@@ -52,8 +52,7 @@ def main() -> None:
         diags = g.collect(DiagnosticArray, "/diagnostics")
 
         def sim_time() -> float:
-            vals = {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}
-            return float(vals.get("sim_time", 0.0))
+            return float(diag_values(diags).get("sim_time", 0.0))
 
         assert g.spin_until(lambda: sim_time() > 0.5, timeout=60)
         pids = {p.name: p.popen.pid for p in g.procs}

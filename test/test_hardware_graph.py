@@ -219,7 +219,7 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
         # 50 ms times its write out and it goes safe, as on a real leg (docs/limitations.md;
         # the emulator stalling inside a batch of lines no longer counts as a disarm). A quiet
         # run hops 40-42 times in the 20 s; fewer than 30 is a run the host disturbed (seen in
-        # about one whole-suite run in two, on the ASCII 0.6.11 case, and passed on the retry)
+        # about one whole-suite run in two, on either ASCII case, and passed on the retry)
         (tmp_path / f"try{attempt}").mkdir()
         if kind == "can":
             emu, board = _can_emulator(tmp_path / f"try{attempt}")

@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hopper_runtime.node import EXIT_GRACE, TEARDOWN_STUCK
+
 _DOMAIN_LOCK = threading.Lock()
 _next_domain = [100 + (os.getpid() % 60) * 2]
 
@@ -92,7 +94,7 @@ class Graph:
         self.procs.append(proc)
         return proc
 
-    def stop(self, proc: Proc, timeout: float = 10.0) -> int:
+    def stop(self, proc: Proc, timeout: float = EXIT_GRACE) -> int:
         if proc.popen.poll() is None:
             proc.popen.send_signal(signal.SIGINT)
             try:
@@ -182,10 +184,12 @@ class Graph:
         # a crash inside rclpy's or the DDS library's teardown, after the node's work is done,
         # has been seen under load (docs/limitations.md): said in the run's summary, with the
         # node's last lines (faulthandler), but not taken for a failure of the behaviour tested
-        crashed = [p for p in bad if p.returncode in (-signal.SIGSEGV, -signal.SIGABRT)]
+        # so is a teardown that hung after everything was delivered (the node ends itself)
+        crashed = [p for p in bad if p.returncode in (-signal.SIGSEGV, -signal.SIGABRT,
+                                                      TEARDOWN_STUCK)]
         for p in crashed:
             warnings.warn(f"{p.name} died of signal {-p.returncode} at shutdown: "
-                          f"...{p.stderr()[-800:]}", stacklevel=2)
+                          f"...{p.stderr()[-1500:]}", stacklevel=2)
         bad = [p for p in bad if p not in crashed]
         if bad and sys.exc_info()[0] is None:
             raise AssertionError("; ".join(

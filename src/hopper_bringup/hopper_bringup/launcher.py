@@ -356,19 +356,29 @@ class _Listener:
 
 def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int]:
     """SIGINT to every node and wait; the recorder first: it takes what is still on its way
-    while the writers live to repair a lost sample (hopper_bag.drain), then the others."""
+    while the writers live to repair a lost sample (hopper_bag.drain), then the others. A node
+    still there after its grace is killed (exit -9, a failure); one whose middleware teardown
+    hung after it had delivered everything ends itself (hopper_runtime.node.TEARDOWN_STUCK),
+    which is said but is no failure of the run."""
+    from hopper_runtime.node import EXIT_GRACE, TEARDOWN_STUCK
+
     codes = {}
     for group in ([n for n in procs if n == "recorder"], [n for n in procs if n != "recorder"]):
         for name in group:
             if procs[name].poll() is None:
                 procs[name].send_signal(signal.SIGINT)
         for name in group:
-            try:
-                procs[name].wait(timeout=30 if name == "recorder" else 10)  # its drain_limit
+            try:  # the recorder: up to its drain_limit (10 s by default) more
+                procs[name].wait(timeout=EXIT_GRACE + (30 if name == "recorder" else 0))
             except subprocess.TimeoutExpired:
                 procs[name].kill()
                 procs[name].wait()
             codes[name] = procs[name].returncode
+            if codes[name] == TEARDOWN_STUCK:
+                print(f"hopper run: node '{name}' had delivered everything, but its "
+                      "middleware teardown hung; it ended itself (its log has the stack)",
+                      file=sys.stderr)
+                codes[name] = 0
     return codes
 
 

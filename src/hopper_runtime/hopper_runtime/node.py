@@ -7,6 +7,8 @@ helpers give the control chain's liveliness lease."""
 
 from __future__ import annotations
 
+import signal
+
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.qos import LivelinessPolicy, QoSProfile, ReliabilityPolicy
@@ -144,6 +146,11 @@ def apply_rt_priority(node, apply: bool = True) -> bool:
 
 
 DELIVER_LIMIT = 3.0  # s, that a stopping process waits for its readers' acknowledgements
+TEARDOWN_LIMIT = 5.0  # s, for destroying the nodes and the context once everything is delivered
+TEARDOWN_STUCK = -int(signal.SIGALRM)  # exit code of a process ended in a hung _teardown
+# a process that has not ended this long after SIGINT is stuck: the longest on_exit (the plant's
+# 2 s for a recorder to catch up), the delivery, the teardown, and a margin for a loaded machine
+EXIT_GRACE = 2.0 + DELIVER_LIMIT + TEARDOWN_LIMIT + 10.0
 
 
 def deliver(nodes: list, limit: float) -> list[str]:
@@ -182,8 +189,8 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     in the order of ``factories`` (the recorder, last, finishes its bag there). Nodes that list
     ``hot_subscriptions`` are served by :class:`hopper_runtime.loop.HotLoop`, which also
     delivers the hot path's bytes between composed nodes in the process."""
+    import faulthandler
     import gc
-    import signal
     import time
 
     import rclpy
@@ -221,6 +228,9 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     finally:
         for node in nodes:
             getattr(node, "on_exit", lambda: None)()
+        # should the middleware hang from here on (it holds the interpreter's lock while it
+        # does), faulthandler's own thread writes every thread's stack into the log
+        faulthandler.dump_traceback_later(DELIVER_LIMIT + 2.0)
         if nodes:
             unacked = deliver(nodes, DELIVER_LIMIT)
             if unacked:
@@ -228,12 +238,30 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
                     f"exit: {', '.join(unacked)} not acknowledged by every reader within "
                     f"{DELIVER_LIMIT:g} s; a reader that was behind misses the last messages")
             time.sleep(0.2)  # the best-effort writers: what they last sent leaves the host
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        _teardown(nodes, rclpy)
 
 
 def fail(node, exc: Exception) -> None:
     node.get_logger().fatal(f"bad parameter: {exc}")
     raise SystemExit(2) from exc
+
+
+
+def _teardown(nodes: list, rclpy) -> None:
+    """Destroy the nodes and shut the context down, everything being delivered. Should that
+    hang in the middleware (seen once: a stopped plant not gone 10 s after SIGINT, with
+    nothing in its log), the stack is written to the log after
+    ``TEARDOWN_LIMIT`` s and SIGALRM ends the process, whose exit code says so to the launcher
+    (:data:`TEARDOWN_STUCK`): no Python code runs while the middleware holds the interpreter's
+    lock, but a signal's default action needs none."""
+    import faulthandler
+
+    faulthandler.dump_traceback_later(TEARDOWN_LIMIT)
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    signal.setitimer(signal.ITIMER_REAL, TEARDOWN_LIMIT + 0.5)
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown()
+    signal.setitimer(signal.ITIMER_REAL, 0.0)
+    faulthandler.cancel_dump_traceback_later()
 

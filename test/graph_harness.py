@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hopper_runtime.node import EXIT_GRACE, TEARDOWN_STUCK
+from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK
 
 _DOMAIN_LOCK = threading.Lock()
 _next_domain = [100 + (os.getpid() % 60) * 2]
@@ -184,9 +184,9 @@ class Graph:
         # a crash inside rclpy's or the DDS library's teardown, after the node's work is done,
         # has been seen under load (docs/limitations.md): said in the run's summary, with the
         # node's last lines (faulthandler), but not taken for a failure of the behaviour tested
-        # so is a teardown that hung after everything was delivered (the node ends itself)
+        # so is a middleware that hung at exit (the node ends itself: EXIT_STUCK)
         crashed = [p for p in bad if p.returncode in (-signal.SIGSEGV, -signal.SIGABRT,
-                                                      TEARDOWN_STUCK)]
+                                                      EXIT_STUCK)]
         for p in crashed:
             warnings.warn(f"{p.name} died of signal {-p.returncode} at shutdown: "
                           f"...{p.stderr()[-1500:]}", stacklevel=2)

@@ -357,10 +357,10 @@ class _Listener:
 def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int]:
     """SIGINT to every node and wait; the recorder first: it takes what is still on its way
     while the writers live to repair a lost sample (hopper_bag.drain), then the others. A node
-    still there after its grace is killed (exit -9, a failure); one whose middleware teardown
-    hung after it had delivered everything ends itself (hopper_runtime.node.TEARDOWN_STUCK),
-    which is said but is no failure of the run."""
-    from hopper_runtime.node import EXIT_GRACE, TEARDOWN_STUCK
+    still there after its grace is killed (exit -9, a failure); one whose middleware hung at
+    exit ends itself (hopper_runtime.node.EXIT_STUCK), which is said but is no failure of the
+    run: whether its last messages reached the bag, the bag tells."""
+    from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, EXIT_STUCK_AFTER
 
     codes = {}
     for group in ([n for n in procs if n == "recorder"], [n for n in procs if n != "recorder"]):
@@ -374,9 +374,9 @@ def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int]:
                 procs[name].kill()
                 procs[name].wait()
             codes[name] = procs[name].returncode
-            if codes[name] == TEARDOWN_STUCK:
-                print(f"hopper run: node '{name}' had delivered everything, but its "
-                      "middleware teardown hung; it ended itself (its log has the stack)",
+            if codes[name] == EXIT_STUCK:
+                print(f"hopper run: node '{name}' hung in the middleware at exit and ended "
+                      f"itself after {EXIT_STUCK_AFTER:g} s (its log has the stack)",
                       file=sys.stderr)
                 codes[name] = 0
     return codes

@@ -146,11 +146,12 @@ def apply_rt_priority(node, apply: bool = True) -> bool:
 
 
 DELIVER_LIMIT = 3.0  # s, that a stopping process waits for its readers' acknowledgements
-TEARDOWN_LIMIT = 5.0  # s, for destroying the nodes and the context once everything is delivered
-TEARDOWN_STUCK = -int(signal.SIGALRM)  # exit code of a process ended in a hung _teardown
-# a process that has not ended this long after SIGINT is stuck: the longest on_exit (the plant's
-# 2 s for a recorder to catch up), the delivery, the teardown, and a margin for a loaded machine
-EXIT_GRACE = 2.0 + DELIVER_LIMIT + TEARDOWN_LIMIT + 10.0
+TEARDOWN_LIMIT = 5.0  # s, for destroying the nodes and the context once delivered
+EXIT_STUCK_AFTER = DELIVER_LIMIT + 0.2 + TEARDOWN_LIMIT + 0.5  # s after on_exit: see _leave
+EXIT_STUCK = -int(signal.SIGALRM)  # exit code of a process whose middleware hung at exit
+# a process that has not ended this long after SIGINT is stuck where nothing ends it: the
+# longest on_exit (the plant's 2 s for a recorder to catch up), the exit's own limit, a margin
+EXIT_GRACE = 2.0 + EXIT_STUCK_AFTER + 10.0
 
 
 def deliver(nodes: list, limit: float) -> list[str]:
@@ -189,9 +190,7 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     in the order of ``factories`` (the recorder, last, finishes its bag there). Nodes that list
     ``hot_subscriptions`` are served by :class:`hopper_runtime.loop.HotLoop`, which also
     delivers the hot path's bytes between composed nodes in the process."""
-    import faulthandler
     import gc
-    import time
 
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -228,17 +227,7 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     finally:
         for node in nodes:
             getattr(node, "on_exit", lambda: None)()
-        # should the middleware hang from here on (it holds the interpreter's lock while it
-        # does), faulthandler's own thread writes every thread's stack into the log
-        faulthandler.dump_traceback_later(DELIVER_LIMIT + 2.0)
-        if nodes:
-            unacked = deliver(nodes, DELIVER_LIMIT)
-            if unacked:
-                nodes[0].get_logger().warning(
-                    f"exit: {', '.join(unacked)} not acknowledged by every reader within "
-                    f"{DELIVER_LIMIT:g} s; a reader that was behind misses the last messages")
-            time.sleep(0.2)  # the best-effort writers: what they last sent leaves the host
-        _teardown(nodes, rclpy)
+        _leave(nodes, rclpy)
 
 
 def fail(node, exc: Exception) -> None:
@@ -246,22 +235,30 @@ def fail(node, exc: Exception) -> None:
     raise SystemExit(2) from exc
 
 
-
-def _teardown(nodes: list, rclpy) -> None:
-    """Destroy the nodes and shut the context down, everything being delivered. Should that
-    hang in the middleware (seen once: a stopped plant not gone 10 s after SIGINT, with
-    nothing in its log), the stack is written to the log after
-    ``TEARDOWN_LIMIT`` s and SIGALRM ends the process, whose exit code says so to the launcher
-    (:data:`TEARDOWN_STUCK`): no Python code runs while the middleware holds the interpreter's
-    lock, but a signal's default action needs none."""
+def _leave(nodes: list, rclpy) -> None:
+    """Deliver what the nodes published (:func:`deliver`), destroy them and shut the context
+    down. Should the middleware hang in there (seen once: a stopped plant not gone 10 s after
+    SIGINT, with nothing in its log), faulthandler's own thread writes every thread's stack into
+    the log past the delivery's and the teardown's limits, and SIGALRM ends the process after
+    :data:`EXIT_STUCK_AFTER` s, with an exit code that says so (:data:`EXIT_STUCK`): no Python
+    code runs while a hung middleware call holds the interpreter's lock, but a signal's default
+    action needs none."""
     import faulthandler
+    import time
 
-    faulthandler.dump_traceback_later(TEARDOWN_LIMIT)
     signal.signal(signal.SIGALRM, signal.SIG_DFL)
-    signal.setitimer(signal.ITIMER_REAL, TEARDOWN_LIMIT + 0.5)
+    signal.setitimer(signal.ITIMER_REAL, EXIT_STUCK_AFTER)
+    faulthandler.dump_traceback_later(DELIVER_LIMIT + 1.0)
+    if nodes:
+        unacked = deliver(nodes, DELIVER_LIMIT)
+        if unacked:
+            nodes[0].get_logger().warning(
+                f"exit: {', '.join(unacked)} not acknowledged by every reader within "
+                f"{DELIVER_LIMIT:g} s; a reader that was behind misses the last messages")
+        time.sleep(0.2)  # the best-effort writers: what they last sent leaves the host
+    faulthandler.dump_traceback_later(TEARDOWN_LIMIT)
     for node in nodes:
         node.destroy_node()
     rclpy.try_shutdown()
     signal.setitimer(signal.ITIMER_REAL, 0.0)
     faulthandler.cancel_dump_traceback_later()
-

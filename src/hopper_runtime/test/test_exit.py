@@ -1,5 +1,5 @@
-"""How a node process ends: a middleware teardown that hangs while holding the interpreter's lock
-still ends the process, with its stack in the log and the exit code that says so, and the
+"""How a node process ends: a middleware call that hangs at exit while holding the interpreter's
+lock still ends the process, with its stack in the log and the exit code that says so, and the
 launcher tells that apart from a node that never stopped."""
 
 import os
@@ -9,30 +9,41 @@ import sys
 import textwrap
 import time
 
+import pytest
+
 from hopper_runtime import node as rn
 
-# a node whose destroy_node blocks in C with the GIL held, as a hung DDS teardown does (ctypes'
-# PyDLL keeps the interpreter's lock during the call; a Python-level watchdog could not run)
+# a node whose exit blocks in C with the GIL held, as a hung DDS call does, in the delivery or in
+# destroy_node (ctypes' PyDLL keeps the interpreter's lock during the call: no Python-level
+# watchdog could run)
 HUNG = textwrap.dedent("""
     import ctypes, os, sys
     from rclpy.node import Node
-    from hopper_runtime.node import spin_nodes
+    import hopper_runtime.node as rn
+
+    def hung_deliver(nodes, limit):
+        print("delivering", flush=True)
+        ctypes.PyDLL(None).sleep(60)
+
+    if sys.argv[1] == "deliver":
+        rn.deliver = hung_deliver
 
     class Hangs(Node):
         def __init__(self):
             super().__init__("hangs_at_exit")
             self.create_timer(0.01, lambda: None)
+            print("built", flush=True)  # spin_nodes takes SIGINT from here on
 
         def on_exit(self):
             print("on_exit ran", flush=True)
 
         def destroy_node(self):
             print("tearing down", flush=True)
-            if sys.argv[1] == "hang":
+            if sys.argv[1] == "destroy":
                 ctypes.PyDLL(None).sleep(60)
             super().destroy_node()
 
-    spin_nodes([Hangs])
+    rn.spin_nodes([Hangs])
     print("exited normally", flush=True)
 """)
 
@@ -41,25 +52,32 @@ def _run(mode: str) -> tuple[int, str, float]:
     env = dict(os.environ, ROS_DOMAIN_ID="229", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.Popen([sys.executable, "-c", HUNG, mode], env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    time.sleep(3.0)  # built and spinning
+    before = []
+    while (line := proc.stdout.readline()) and line.strip() != "built":
+        before.append(line)
+    assert line, "".join(before)
+    time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     start = time.monotonic()
     out, _ = proc.communicate(timeout=60)
     return proc.returncode, out, time.monotonic() - start
 
 
-def test_a_teardown_that_hangs_holding_the_interpreter_ends_with_its_stack_in_the_log():
-    code, out, took = _run("hang")
-    assert code == rn.TEARDOWN_STUCK, out
-    assert "on_exit ran" in out and "tearing down" in out and "exited normally" not in out
-    # faulthandler's dump: the hung frame and the caller, named
-    assert "Timeout" in out and "destroy_node" in out and "_teardown" in out, out
-    # not the 60 s of the hang: the teardown limit, and the delivery before it (no readers)
-    assert rn.TEARDOWN_LIMIT <= took < rn.TEARDOWN_LIMIT + 10.0, took
+@pytest.mark.parametrize("where", ["deliver", "destroy"])
+def test_a_middleware_hang_at_exit_ends_the_process_with_its_stack_in_the_log(where):
+    code, out, took = _run(where)
+    assert code == rn.EXIT_STUCK, out
+    assert "on_exit ran" in out and "exited normally" not in out
+    assert ("tearing down" in out) == (where == "destroy")
+    # faulthandler's dump names the hung frame and its caller
+    frame = "hung_deliver" if where == "deliver" else "destroy_node"
+    assert "Timeout" in out and frame in out and "_leave" in out, out
+    # not the 60 s of the hang: the exit's own limit
+    assert rn.EXIT_STUCK_AFTER <= took < rn.EXIT_STUCK_AFTER + 5.0, took
 
 
 def test_a_teardown_that_does_not_hang_exits_zero_without_a_dump():
-    code, out, _ = _run("ok")
+    code, out, _ = _run("none")
     assert code == 0, out
     assert "exited normally" in out and "Timeout" not in out
 
@@ -86,4 +104,4 @@ def test_the_launcher_says_a_stuck_teardown_and_fails_a_node_that_never_stops(mo
     codes = _stop(procs)
     assert codes == {"recorder": 0, "plant": 0, "controller": -signal.SIGKILL}
     err = capsys.readouterr().err
-    assert "'plant' had delivered everything" in err and "'controller'" not in err
+    assert "'plant' hung in the middleware at exit" in err and "'controller'" not in err

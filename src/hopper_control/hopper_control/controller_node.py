@@ -16,8 +16,8 @@ from hopper_msgs.msg import HopperState, HopSummary, PlantInfo, TorqueCommand
 from hopper_runtime.codecs import COMMAND, FRAME_ID, STATE, to_stamp
 from hopper_runtime.loop import HotPublisher
 from hopper_runtime.node import (
+    FirstAnswerHold,
     declare,
-    declare_first_answer_hold,
     declare_lease,
     fail,
     live_qos_policies,
@@ -44,7 +44,7 @@ class Controller(Node):
             self.timeout = declare(self, "state_timeout", 0.02, "realtime and hardware: no "
                                    "state for this long -> zero torque [s]", 0.001, 10.0)
             lease = declare_lease(self)
-            self.hold = declare_first_answer_hold(self)
+            self.hold = FirstAnswerHold(self)
             self.core = TorqueController(self.params, cfg)
         except (ParameterError, ValueError) as exc:
             fail(self, exc)
@@ -89,10 +89,8 @@ class Controller(Node):
     def on_state(self, data: bytes) -> None:
         """One command per state sample (HopperState CDR), stamped with the sample's stamp; the
         sample's cycle event (if any) acts first, as the estimator publishes it first."""
-        if self.hold:  # before the first answer: every reader that should hear it listens
-            if self.pub_cmd.get_subscription_count() < self.hold:
-                return
-            self.hold = 0
+        if self.hold.holds(self.pub_cmd):  # every reader of the first answer listens first
+            return
         sec, nanosec, frame, phase, z, zdot, p, pdot, hop = STATE.decode(data)
         t = sec + nanosec * 1e-9
         if t == self.t_last and self.last_state is not None:  # sent again: the same answer

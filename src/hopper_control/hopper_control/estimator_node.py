@@ -15,8 +15,8 @@ from hopper_msgs.msg import HopperState, LegSensors, PhaseEvent
 from hopper_runtime.codecs import SENSORS, STATE
 from hopper_runtime.loop import HotPublisher
 from hopper_runtime.node import (
+    FirstAnswerHold,
     declare,
-    declare_first_answer_hold,
     declare_lease,
     fail,
     spin,
@@ -37,7 +37,7 @@ class Estimator(Node):
                 min_dwell=declare(self, "min_dwell", 0.02, "shortest phase [s]", 0.0, 1.0),
                 z_noise=declare(self, "z_noise", 10e-6, "z measurement sigma [m]", 1e-9, 0.1))
             lease = declare_lease(self)
-            self.hold = declare_first_answer_hold(self)
+            self.hold = FirstAnswerHold(self)
             rate = declare(self, "marker_rate", 30.0, "markers of the leg on /hopper/markers "
                            "per second of sample time, while somebody listens (0: off)",
                            0.0, 120.0)
@@ -60,10 +60,8 @@ class Estimator(Node):
     def on_sensors(self, data: bytes) -> None:
         """Sensor sample (LegSensors CDR) -> filtered state and phase events, stamped with the
         sample's stamp and frame."""
-        if self.hold:  # before the first answer: every reader that should hear it listens
-            if self.pub_state.get_subscription_count() < self.hold:
-                return
-            self.hold = 0
+        if self.hold.holds(self.pub_state):  # every reader of the first answer listens first
+            return
         sec, nanosec, frame, z, p, _omega, _leg, torque, _commanded = SENSORS.decode(data)
         t = sec + nanosec * 1e-9
         if t == self.core.t_prev:  # sent again (hopper_sim.plant_node): the same answer again

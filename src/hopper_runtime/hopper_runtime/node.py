@@ -87,19 +87,28 @@ def declare(node, name: str, default, description: str, lo: float | None = None,
     return node.declare_parameter(name, default, desc).value
 
 
-def declare_first_answer_hold(node) -> int:
+class FirstAnswerHold:
     """The ``wait_for_subscribers`` parameter of a node of the chain (estimator, controller):
     its first answer waits until this many readers match its hot writer. A reader knows a
     writer before the writer knows the reader (discovery goes both ways, each on its own), so
     a recorder that listens to every stream (``hopper_bag`` says "ready" then) can still miss
     the first answer of a writer that has not yet matched it; not answered, a lockstep plant
     sends that sample again (``hopper_sim.plant_core.SEND_AGAIN_AFTER``)."""
-    n = declare(node, "wait_for_subscribers", 0, "hold the first answer until this many "
-                "readers match the hot writer (0-16; 0: do not hold; in lockstep "
-                "./hopper run --record sets 2, the next node and the recorder)")
-    if not isinstance(n, int) or not 0 <= n <= 16:
-        fail(node, ValueError(f"wait_for_subscribers = {n}: allowed range is [0, 16]"))
-    return n
+
+    def __init__(self, node) -> None:
+        n = declare(node, "wait_for_subscribers", 0, "hold the first answer until this many "
+                    "readers match the hot writer (0-16; 0: do not hold; in lockstep "
+                    "./hopper run --record sets 2, the next node and the recorder)")
+        if not isinstance(n, int) or not 0 <= n <= 16:
+            fail(node, ValueError(f"wait_for_subscribers = {n}: allowed range is [0, 16]"))
+        self.readers = n  # still to wait for; 0 once the first answer went out
+
+    def holds(self, writer) -> bool:
+        """True while ``writer`` has fewer readers than asked for (do not answer yet)."""
+        if self.readers and writer.get_subscription_count() < self.readers:
+            return True
+        self.readers = 0
+        return False
 
 
 def apply_cpus(node, pin: bool = True) -> bool:

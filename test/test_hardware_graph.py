@@ -197,6 +197,21 @@ def _steady_apex(out: subprocess.CompletedProcess) -> float:
     return float(line.split("apex")[1].split("m")[0])
 
 
+def _apexes(out: subprocess.CompletedProcess) -> list[float]:
+    """Every hop's apex above l0 [m], from the launcher's hop lines."""
+    return [float(ln.split("apex")[1].split("m")[0]) for ln in out.stdout.splitlines()
+            if ln.startswith("hop ")]
+
+
+def _steadiness(apexes: list[float]) -> tuple[float, int]:
+    """(median apex of the last 10 hops, how many of them are within 10 mm of it)."""
+    last = sorted(apexes[-10:])
+    if not last:
+        return 0.0, 0
+    median = 0.5 * (last[(len(last) - 1) // 2] + last[len(last) // 2])
+    return median, sum(abs(a - median) < 0.01 for a in last)
+
+
 @pytest.fixture(scope="module")
 def swap_params(tmp_path_factory) -> tuple[Path, float]:
     """The swap tests' configuration (the default one: the device's 100 ms watchdog, the
@@ -208,8 +223,9 @@ def swap_params(tmp_path_factory) -> tuple[Path, float]:
 @pytest.mark.parametrize("transport", ["ascii-0.5.6", "ascii-0.6.11", "can-0.6.11"])
 def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
     """./hopper run --plant hardware --arm against the emulated board, on ASCII with each
-    firmware and on CANSimple: the default controller hops steadily, its apex within 10 % of
-    the simulator plant's over the same 20 s."""
+    firmware and on CANSimple: the default controller hops steadily (8 of the last 10 hops
+    within 10 mm of their median), the median apex within 10 % of the simulator plant's
+    steady apex over the same 20 s."""
     params, a_sim = swap_params
     kind, firmware = transport.split("-")
     tries = 3
@@ -241,21 +257,24 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
         disarmed = "armed" in states and "disarmed" in states[states.index("armed"):]
         # a fresh-clone run once stayed armed and hopped 12 times, the hops dying out: the host
         # had starved the realtime chain (the same test passed at once after)
-        few = sum(ln.startswith("hop ") for ln in hw.stdout.splitlines()) < 30
-        if not (disarmed or few):
+        apexes = _apexes(hw)
+        few = len(apexes) < 30
+        # beside two busy loops a CAN run hopped 40 times with two single hops of 6 and 22 mm
+        # among hops of 108-113 mm, the hop after each as high as before: the stalled chain's
+        # apex, not the leg's, and a disturbed run like the others
+        a_hw, steady = _steadiness(apexes)
+        if not (disarmed or few or steady < 8):
             break
         if attempt < tries - 1:  # said in the run's summary, so that a retry is never silent
             import warnings
 
-            n_hops = sum(ln.startswith("hop ") for ln in hw.stdout.splitlines())
             why = ("the driver was disarmed after arming" if disarmed
-                   else f"{n_hops} hops, fewer than 30")
+                   else f"{len(apexes)} hops, fewer than 30" if few
+                   else f"{steady} of the last 10 hops within 10 mm of their median")
             warnings.warn(f"swap run ({transport}), try {attempt + 1}: {why}; retrying "
                           f"(output: {tmp_path / f'try{attempt}' / 'run.log'})", stacklevel=1)
-    a_hw = _steady_apex(hw)
-    hops = [ln for ln in hw.stdout.splitlines() if ln.startswith("hop ")]
-    apex = [float(ln.split("apex")[1].split("m")[0]) for ln in hops[-5:]]
-    assert len(hops) >= 30 and max(apex) - min(apex) < 0.01, (hw.stdout, first)  # steady
+    assert hw.returncode == 0, hw.stdout + hw.stderr
+    assert len(apexes) >= 30 and steady >= 8, (hw.stdout, first)  # hops, and steadily
     assert abs(a_hw - a_sim) <= 0.10 * a_sim, (a_hw, a_sim)
     emu_log = (tmp_path / f"try{attempt}" / "emulator.log").read_text()
     assert f"(firmware {firmware})" in emu_log, emu_log

@@ -1,6 +1,10 @@
 """./hopper run and the launch file build the graph from one function (node_specs); the launch
 file itself is driven by the real `ros2 launch` in test_ros2_tools.py."""
 
+from pathlib import Path
+
+import pytest
+
 from hopper_bringup.launcher import node_commands, node_specs, placement
 
 
@@ -70,3 +74,35 @@ def test_overrides_file_has_no_yaml_aliases(tmp_path):
     assert "&" not in text and "*" not in text
     assert yaml.safe_load(text) == {"estimator": {"ros__parameters": shared},
                                     "controller": {"ros__parameters": shared}}
+
+
+def test_the_launch_file_gives_every_node_its_whole_exit_before_sigterm():
+    """launch's default 5 s from SIGINT to SIGTERM is shorter than a node's stopping work and
+    exit limits; every node of the launch description (separate and composed) waits as long
+    as ./hopper run does."""
+    pytest.importorskip("launch_ros")
+    import importlib.util
+
+    from ament_index_python.packages import get_package_share_directory
+    from launch import LaunchContext
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.utilities import perform_substitutions
+
+    from hopper_runtime.node import EXIT_GRACE
+
+    path = Path(get_package_share_directory("hopper_bringup")) / "launch" / "hopper.launch.py"
+    spec = importlib.util.spec_from_file_location("hopper_launch", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    for compose in ("false", "true"):
+        ld = module.generate_launch_description()
+        ctx = LaunchContext()
+        for entity in ld.entities:
+            if isinstance(entity, DeclareLaunchArgument):
+                entity.visit(ctx)
+        ctx.launch_configurations["compose"] = compose
+        opaque = [e for e in ld.entities if isinstance(e, OpaqueFunction)][0]
+        nodes = opaque.execute(ctx)
+        assert len(nodes) == (1 if compose == "true" else 3)
+        for node in nodes:
+            assert float(perform_substitutions(ctx, node.sigterm_timeout)) == EXIT_GRACE

@@ -8,6 +8,7 @@ It is a thin mirror of the launcher: the node list and their arguments come from
 """
 
 from hopper_bringup.launcher import commands_for, node_specs
+from hopper_runtime.node import EXIT_GRACE
 
 
 def generate_launch_description():
@@ -55,12 +56,15 @@ def generate_launch_description():
         specs = node_specs(params, **options)
         (_name, cmd), *_ = commands_for(specs, params, workdir, compose)
         files = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--params-file"]
+        # Ctrl-C: a node's own stopping work and its exit limits (up to 2 s and 8.7 s) before
+        # launch's SIGTERM, as ./hopper run waits for it (the default, 5 s, would cut them)
+        stopping = dict(output="screen", sigterm_timeout=str(EXIT_GRACE))
         nodes = [Node(package=s["package"], executable=s["executable"], name=s["name"],
-                      parameters=files, output="screen")
+                      parameters=files, **stopping)
                  for s in specs if not compose or s["name"] == "view"]
         if compose:
             nodes.insert(0, Node(package="hopper_bringup", executable="graph", parameters=files,
-                                 arguments=cmd[1:cmd.index("--ros-args")], output="screen"))
+                                 arguments=cmd[1:cmd.index("--ros-args")], **stopping))
         return nodes
 
     return LaunchDescription([

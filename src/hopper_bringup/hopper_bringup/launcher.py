@@ -368,7 +368,7 @@ def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int]:
             if procs[name].poll() is None:
                 procs[name].send_signal(signal.SIGINT)
         for name in group:
-            try:  # the recorder: up to its drain_limit (10 s by default) more
+            try:  # the recorder: 30 s more for its drain_limit (10 s by default)
                 procs[name].wait(timeout=EXIT_GRACE + (30 if name == "recorder" else 0))
             except subprocess.TimeoutExpired:
                 procs[name].kill()

@@ -155,8 +155,9 @@ def apply_rt_priority(node, apply: bool = True) -> bool:
 
 
 DELIVER_LIMIT = 3.0  # s, that a stopping process waits for its readers' acknowledgements
+BEST_EFFORT_FLUSH = 0.2  # s, for what the best-effort writers last sent to leave the host
 TEARDOWN_LIMIT = 5.0  # s, for destroying the nodes and the context once delivered
-EXIT_STUCK_AFTER = DELIVER_LIMIT + 0.2 + TEARDOWN_LIMIT + 0.5  # s after on_exit: see _leave
+EXIT_STUCK_AFTER = DELIVER_LIMIT + BEST_EFFORT_FLUSH + TEARDOWN_LIMIT + 0.5  # s: see _leave
 EXIT_STUCK = -int(signal.SIGALRM)  # exit code of a process whose middleware hung at exit
 # a process that has not ended this long after SIGINT is stuck where nothing ends it: the
 # longest on_exit (the plant's 2 s for a recorder to catch up), the exit's own limit, a margin
@@ -264,7 +265,7 @@ def _leave(nodes: list, rclpy) -> None:
             nodes[0].get_logger().warning(
                 f"exit: {', '.join(unacked)} not acknowledged by every reader within "
                 f"{DELIVER_LIMIT:g} s; a reader that was behind misses the last messages")
-        time.sleep(0.2)  # the best-effort writers: what they last sent leaves the host
+        time.sleep(BEST_EFFORT_FLUSH)
     faulthandler.dump_traceback_later(TEARDOWN_LIMIT)
     for node in nodes:
         node.destroy_node()

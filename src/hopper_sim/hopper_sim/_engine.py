@@ -59,6 +59,11 @@ N_STEPS = 48          # grid steps per segment table
 MAX_G = 12            # guards per mode
 MAX_ORDER = 120       # Taylor terms
 MAX_MODES = 48        # distinct modes one run may use (there are 160)
+# the store's scratch vectors (rows of its MAX_G-wide array): the guards' start sides, their
+# rates at the last grid point, their roots; two buffers of the state; the state at the end
+# of a piece, before an event, its rate and a point just ahead; the unit vector along pdot
+(W_S0, W_DPREV, W_ROOTS, W_YA, W_YB, W_YNEW, W_BEFORE, W_YDOT, W_YAHEAD, W_EPD) = range(10)
+W_ROWS = 10
 
 
 @njit(cache=True)
@@ -109,15 +114,13 @@ def _mm_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True, fastmath=FAST)
-def _mv(a: np.ndarray, y: np.ndarray, rows: int) -> np.ndarray:
-    """a[:rows] @ y by loops."""
-    out = np.empty(rows)
+def _mv_into(a: np.ndarray, y: np.ndarray, rows: int, out: np.ndarray) -> None:
+    """out[:rows] = a[:rows] @ y by loops (out must not overlap y)."""
     for i in range(rows):
         acc = 0.0
         for j in range(a.shape[1]):
             acc += a[i, j] * y[j]
         out[i] = acc
-    return out
 
 
 @njit(cache=True)
@@ -172,8 +175,13 @@ def new_store(damping: bool):
     cz, cp, piece), the count; the guards on the grid, their rates, the series and the guards'
     series (rows beyond a mode's own are unused); the cumulative damping forms (built only
     ``damping``: the batch does without), the damping rate row, the friction coefficients the
-    ledger books per metre, and the options ([damping])."""
+    ledger books per metre, and the options ([damping]); then scratch space for the
+    integration, so that it allocates nothing per event (a store serves one run at a time):
+    the guards' series, the W_* vectors, the state's series, the motor-work integral's terms,
+    the guards hit and the event kinds, the friction options."""
     m = MAX_MODES
+    vec = np.zeros((W_ROWS, MAX_G))
+    vec[W_EPD, PD] = 1.0
     return (np.full(160, -1, np.int64), np.zeros((m, NY, NY)), np.zeros((m, MAX_G, NY)),
             np.zeros(m, np.int64), np.zeros((m, MAX_G), np.int64), np.zeros((m, NY)),
             np.zeros((m, NY)), np.zeros((m, NY)), np.zeros((m, 2), np.bool_),
@@ -182,7 +190,10 @@ def new_store(damping: bool):
             np.empty((m, N_STEPS * MAX_G, NY)), np.empty((m, N_STEPS * MAX_G, NY)),
             np.empty((m, MAX_ORDER * NY, NY)), np.empty((m, MAX_ORDER * MAX_G, NY)),
             np.empty((m, N_STEPS, NY, NY)), np.zeros((m, NY)), np.zeros((m, 2)),
-            np.array([1 if damping else 0], np.int64))
+            np.array([1 if damping else 0], np.int64),
+            np.empty((MAX_G, MAX_ORDER)), vec, np.empty((MAX_ORDER, NY)),
+            np.empty((3, 2 * MAX_ORDER)), np.zeros((2, MAX_G), np.bool_),
+            np.empty((2, 4), np.int64))
 
 
 @njit(cache=True)
@@ -204,7 +215,7 @@ def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,
     """Index of the mode (built on first use); -1 if the store is full, -2 if its series does
     not converge on the grid step."""
     (slot, A_, G_, NG, KIND, TAU, HZ, HP, HAS, PP, CC_, ORD, KEY, COUNT, GP_, GAP_, S_, GS_,
-     CD_, DV, FR, OPT) = st
+     CD_, DV, FR, OPT) = st[:22]
     key = _mode_key(phase, cz, cp, piece)
     if slot[key] >= 0:
         return slot[key]
@@ -457,9 +468,9 @@ def _bits(mask: int) -> int:
 @njit(cache=True)
 def _consistent(A_: np.ndarray, HZ: np.ndarray, HP: np.ndarray, KEY: np.ndarray,
                 prm: np.ndarray, pv: np.ndarray, m: int, y: np.ndarray, fz_mag: float,
-                fp_mag: float) -> bool:
+                fp_mag: float, ydot: np.ndarray, ahead: np.ndarray) -> bool:
+    """Whether mode m is the one at y (``ydot`` and ``ahead``: scratch)."""
     phase, cz, cp, piece = KEY[m, 0], KEY[m, 1], KEY[m, 2], KEY[m, 3]
-    ydot = np.empty(NY)
     for i in range(NY):
         ydot[i] = _rowdot(A_, m, i, y)
     tol = 1e-9
@@ -482,7 +493,9 @@ def _consistent(A_: np.ndarray, HZ: np.ndarray, HP: np.ndarray, KEY: np.ndarray,
             return False
     if _bits(_applied(pv, phase, y)) == 1:
         return True
-    return (_applied(pv, phase, y + 1e-6 * ydot) >> piece) & 1 == 1
+    for i in range(NY):
+        ahead[i] = y[i] + 1e-6 * ydot[i]
+    return (_applied(pv, phase, ahead) >> piece) & 1 == 1
 
 
 @njit(cache=True)
@@ -507,7 +520,7 @@ def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
     fz_mag, fp_mag = _friction(prm, phase)
     z, zd, p, pd = y[0], y[1], y[2], y[3]
     vtol = 1e-12
-    cz_opts = np.empty(4, np.int64)
+    cz_opts = st[27][0]  # scratch
     ncz = 0
     if phase == 1 and abs(z - prm[L0]) <= 1e-12 and zd == 0.0:
         cz_opts[0] = LOCK
@@ -523,7 +536,7 @@ def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
         cz_opts[ncz + 1] = 1
         cz_opts[ncz + 2] = -1
         ncz += 3
-    cp_opts = np.empty(3, np.int64)
+    cp_opts = st[27][1]
     if abs(p - prm[PMIN]) <= 1e-12 and pd <= vtol:
         cp_opts[0] = STOP
         cp_opts[1] = 1
@@ -557,7 +570,8 @@ def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
                     return m
                 if first == -3:
                     first = m
-                if _consistent(A_, HZ, HP, KEY, prm, pv, m, y, fz_mag, fp_mag):
+                if _consistent(A_, HZ, HP, KEY, prm, pv, m, y, fz_mag, fp_mag,
+                               st[23][W_YDOT, :NY], st[23][W_YAHEAD, :NY]):
                     return m
     return first
 
@@ -585,17 +599,19 @@ def _kinetic(prm: np.ndarray, y: np.ndarray, phase: int) -> float:
 @njit(cache=True)
 def _handle(NG: np.ndarray, KIND: np.ndarray, KEY: np.ndarray, prm: np.ndarray, m: int,
             hits: np.ndarray, y: np.ndarray, phase: int, t: float, ev: np.ndarray, n_ev: int,
-            work: float, led: np.ndarray) -> tuple[int, int, int]:
+            work: float, led: np.ndarray, has: np.ndarray, before: np.ndarray
+            ) -> tuple[int, int, int]:
     """The reset maps at an event (model.touchdown, liftoff, stop_impact, the Zeno lock), their
-    losses booked in ``led``; returns (phase, n_ev, hops+)."""
+    losses booked in ``led``; returns (phase, n_ev, hops+). ``has`` (9) and ``before`` (NY)
+    are scratch."""
     ng = NG[m]
-    has = np.zeros(9, np.bool_)
+    has[:] = False
     for i in range(ng):
         if hits[i]:
             has[KIND[m, i]] = True
     cp = KEY[m, 2]
     hop = 0
-    before = y.copy()
+    before[:] = y
     if has[G_CONTACT]:
         y[Z] = prm[L0]
         zd = y[ZD]
@@ -702,16 +718,17 @@ def _root(c: np.ndarray, deriv: bool, s0: float, hi: float) -> float:
 
 
 @njit(cache=True, fastmath=FAST)
-def _pair(V: np.ndarray, u: np.ndarray, v: np.ndarray, t: float) -> float:
-    """The integral over [0, t] of (u . y)(v . y) for y(s) = sum_k s^k V[k], in O(order^2)."""
+def _pair(V: np.ndarray, u: np.ndarray, v: np.ndarray, t: float, pw: np.ndarray) -> float:
+    """The integral over [0, t] of (u . y)(v . y) for y(s) = sum_k s^k V[k], in O(order^2)
+    (``pw``: three rows of scratch, 2 x MAX_ORDER wide)."""
     n = V.shape[0]
-    w = np.empty(2 * n)
+    w = pw[0, :2 * n]
     tp = t
     for e in range(1, 2 * n + 1):
         w[e - 1] = tp / e
         tp *= t
-    a = np.empty(n)
-    b = np.empty(n)
+    a = pw[1, :n]
+    b = pw[2, :n]
     for j in range(n):
         sa = 0.0
         sb = 0.0
@@ -762,31 +779,39 @@ def _guard_series(GS: np.ndarray, y: np.ndarray, order: int, n_g: int, cT: np.nd
 def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
              GP: np.ndarray, GAP: np.ndarray, C: np.ndarray, CD: np.ndarray, S: np.ndarray,
              GS: np.ndarray, n_g: int, order: int, tau: np.ndarray, r: float, dvec: np.ndarray,
-             c_damp: float, damping: bool, ledger: bool = True):
+             c_damp: float, damping: bool, ledger: bool, cT: np.ndarray, vec: np.ndarray,
+             VS: np.ndarray, pw: np.ndarray, flags: np.ndarray):
     """Advance from ``y0`` at ``t0`` towards ``t_end`` in one mode: jump over grid steps in
-    which no guard comes near zero, then locate the first crossing on the series.
+    which no guard comes near zero, then locate the first crossing on the series. The
+    buffers are the store's scratch (:func:`new_store`); the y and hits returned are views
+    of it, valid until the next call.
 
     Returns (event, t, y, motor_work, damping_loss, hits): ``event`` is False when ``t_end``
     was reached; otherwise ``hits`` flags the guards that reached zero at ``t``. The damping
     loss is integrated only with ``damping`` (the batch leaves it out), the motor work only with
     ``ledger`` (a replay or a search that needs only states and events leaves it out; the
     states are the same either way)."""
-    y = y0.copy()
+    y = vec[W_YA, :NY]
+    other = vec[W_YB, :NY]  # the grid jump's product goes here, then the two swap
+    y[:] = y0
     t = t0
     work = 0.0
     damp = 0.0
-    e_pd = _unit(PD)
-    hits = np.zeros(n_g, dtype=np.bool_)
-    cT = np.empty((n_g, order))  # buffers filled in place: no allocation per grid jump
-    s0 = np.empty(n_g)
-    dprev = np.empty(n_g)
-    roots = np.empty(n_g)
+    e_pd = vec[W_EPD, :NY]
+    hits = flags[0, :n_g]
+    hits[:] = False
+    s0 = vec[W_S0]
+    dprev = vec[W_DPREV]
+    roots = vec[W_ROOTS]
+    y_new = vec[W_YNEW, :NY]
     while True:
         remaining = t_end - t
         if remaining <= 1e-15:
             return False, t_end, y, work, damp, hits
         m = min(int(remaining / h * (1.0 + 1e-12)), N_STEPS)
-        _guard_series(GS, y, order, n_g, cT, s0)
+        # a jump over grid steps needs only each guard's start side and rate; the whole
+        # series only where a crossing is located (each coefficient is the same either way)
+        _guard_series(GS, y, min(order, 3) if m > 0 else order, n_g, cT, s0)
         if m > 0:
             k = m
             for i in range(n_g):  # guard rates at the previous grid point
@@ -812,11 +837,12 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
                     work += _quad(y, C[k - 1])
                 if damping:
                     damp += _quad(y, CD[k - 1])
-                y = _mv(P[k - 1], y, NY)
+                _mv_into(P[k - 1], y, NY, other)
+                y, other = other, y
                 t += k * h
                 if k == m:
                     continue
-                _guard_series(GS, y, order, n_g, cT, s0)
+            _guard_series(GS, y, order, n_g, cT, s0)
             step = h
         else:
             step = remaining
@@ -826,31 +852,31 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
             s = s0[i]
             if s == 0.0:  # identically zero in this mode (a tie held by a stop)
                 continue
-            c = cT[i]
+            c = cT[i, :order]
             g_end = _horner(c, step)
             if s * g_end <= 0.0:
                 roots[i] = _root(c, False, s, step)
             else:
-                d_start = c[1]
-                d_end = _dhorner(c, step)
-                if s * d_start < 0.0 and s * d_end > 0.0:  # turned back: check the extremum
+                # turned back: check the extremum (its end rate only when it started towards 0)
+                if s * c[1] < 0.0 and s * _dhorner(c, step) > 0.0:
                     t_star = _root(c, True, -s, step)
                     if s * _horner(c, t_star) <= 0.0:
                         roots[i] = _root(c, False, s, t_star)
             if roots[i] < t_first:
                 t_first = roots[i]
-        V = _mv(S, y, order * NY).reshape(order, NY)
+        _mv_into(S, y, order * NY, VS.reshape(MAX_ORDER * NY))  # row kk * NY + q: V[kk, q]
+        V = VS[:order]
         t_piece = step if t_first == np.inf else t_first
         if ledger:
-            work += _pair(V, tau, e_pd, t_piece) / r
+            work += _pair(V, tau, e_pd, t_piece, pw) / r
         if damping:
-            damp += c_damp * _pair(V, dvec, dvec, t_piece)
-        y_new = np.zeros(NY)
+            damp += c_damp * _pair(V, dvec, dvec, t_piece, pw)
+        y_new[:] = 0.0
         for kk in range(order - 1, -1, -1):
             for q in range(NY):
                 y_new[q] = y_new[q] * t_piece + V[kk, q]
         if t_first == np.inf:
-            y = y_new
+            y[:] = y_new
             t += step
             continue
         for i in range(n_g):
@@ -887,7 +913,8 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
         order = st[11][m]
         event, t_new, y_new, work, damp, hits = _advance(
             y, t, t_end, h, st[9][m], st[14][m], st[15][m], st[10][m], st[18][m], st[16][m],
-            st[17][m], n, order, st[5][m], prm[R], st[19][m], prm[CC], damping, ledger)
+            st[17][m], n, order, st[5][m], prm[R], st[19][m], prm[CC], damping, ledger,
+            st[22], st[23], st[24], st[25], st[26])
         fr = st[20][m]
         led[L_MOTOR] += work
         led[L_SCREW] += (1.0 - prm_eta) * work
@@ -905,7 +932,7 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
         if same_instant > ZENO_LIMIT:
             return 1, t, phase, m, min(n_ev, ev.shape[0]), hops, stance_work
         phase, n_ev, hop = _handle(st[3], st[4], st[12], prm, m, hits, y, phase, t, ev, n_ev,
-                                   stance_work, led)
+                                   stance_work, led, st[26][1, :9], st[23][W_BEFORE, :NY])
         hops += hop
         m = select(st, prm, law, pv, phase, y, h)
         if stop_hops > 0 and hops >= stop_hops:

@@ -173,6 +173,7 @@ def evaluate(point: dict[str, float], base: HopperParams, gains: LawConfig, drop
 TICK = 1e-3      # s, the return-time search's sample step
 HOLD = 0.05      # s, how long the nut must stay back
 T_MAX = 3.0      # s, the search's limit
+FIRST_LOOK = 1.0  # s, the coarse samples' first stretch (the nut is back well before it)
 
 
 def _ticks() -> np.ndarray:
@@ -185,6 +186,7 @@ def _ticks() -> np.ndarray:
 
 
 TICKS = _ticks()
+_TD, _LO, _APEX = (EVENT_NAMES.index(k) for k in ("touchdown", "liftoff", "apex"))
 
 
 def return_times(params: list[HopperParams], gains: list[LawConfig], p: np.ndarray,
@@ -194,30 +196,56 @@ def return_times(params: list[HopperParams], gains: list[LawConfig], p: np.ndarr
     first. A stretch back at the stop that lasts ``HOLD`` spans at least ``HOLD / TICK`` ticks,
     so it holds at least ``HOLD / TICK // coarse`` coarse samples in a row: only around such
     runs is the state sampled at every tick, from the coarse sample before the run (not back)
-    to the one after it, ``window`` ticks at a time."""
+    to the one after it, ``window`` ticks at a time. The coarse samples go up to
+    ``FIRST_LOOK`` first; only the sets whose nut is not back by then go on to ``T_MAX``."""
     n = len(params)
     laws = [paper_law(prm, g) for prm, g in zip(params, gains)]
     last = int(np.searchsorted(TICKS, T_MAX))  # ticks sampled while t < T_MAX: 0 .. last - 1
     marks = np.arange(0, last, coarse)
-    x0 = [State(prm.l0 + 50.0, 0.0, max(pi, prm.p_min), vi)
-          for prm, pi, vi in zip(params, p, pdot)]
-    res = sample_batch(params, laws, x0, np.tile(TICKS[marks[1:]], (n, 1)),
-                       phases=[Phase.FLIGHT] * n, modes=modes, ledger=False)
-    assert res.samples is not None
-    xs = np.concatenate([np.array(x0).reshape(n, 1, 4), res.samples[:, :, :4]], axis=1)
+    split = min(int(np.searchsorted(marks, round(FIRST_LOOK / TICK))), len(marks))
+    xs = np.zeros((n, len(marks), 4))
+    xs[:, 0] = [(prm.l0 + 50.0, 0.0, max(pi, prm.p_min), vi)
+                for prm, pi, vi in zip(params, p, pdot)]
     p_min = np.array([prm.p_min for prm in params])
-    back = ((xs[:, :, 2] - p_min[:, None] <= RETURN_TOL[0])
-            & (np.abs(xs[:, :, 3]) <= RETURN_TOL[1]))
     need = int(round(HOLD / TICK)) // coarse  # coarse samples at least in such a stretch
     out = np.full(n, math.inf)
-    # candidate windows (first tick, last tick, the state at the first) around each long
-    # enough coarse run, sampled at every tick up to ``window`` ticks at a time
-    todo = []
-    for i in range(n):
-        todo.append([(marks[a - 1] if a else 0, marks[e + 1] if e + 1 < len(marks) else last - 1,
-                      xs[i, a - 1 if a else 0]) for a, e in _runs(back[i]) if e - a + 1 >= need])
-    while any(todo):
-        sets = [i for i in range(n) if todo[i]]
+    pending = list(range(n))
+    checked = 0  # runs ending before this coarse sample were searched in an earlier stretch
+    for lo_m, hi_m in ((1, split), (split, len(marks))):
+        if not pending or hi_m <= lo_m:
+            continue
+        res = sample_batch([params[i] for i in pending], [laws[i] for i in pending],
+                           [State(*xs[i, lo_m - 1]) for i in pending],
+                           np.tile(TICKS[marks[lo_m:hi_m]], (len(pending), 1)),
+                           t0=np.full(len(pending), TICKS[marks[lo_m - 1]]),
+                           phases=[Phase.FLIGHT] * len(pending), modes=modes, ledger=False)
+        assert res.samples is not None
+        xs[pending, lo_m:hi_m] = res.samples[:, :, :4]
+        back = ((xs[pending, :hi_m, 2] - p_min[pending, None] <= RETURN_TOL[0])
+                & (np.abs(xs[pending, :hi_m, 3]) <= RETURN_TOL[1]))
+        # candidate windows (first tick, last tick, the state at the first) around each long
+        # enough coarse run, sampled at every tick up to ``window`` ticks at a time; a run
+        # still open at this stretch's last sample is searched up to that sample, and from
+        # its start again in the next stretch if no return was found in it
+        known = len(marks) if hi_m == len(marks) else hi_m - 1
+        todo = {i: [(marks[a - 1] if a else 0,
+                     marks[e] if e == known else marks[e + 1] if e + 1 < len(marks) else last - 1,
+                     xs[i, a - 1 if a else 0]) for a, e in _runs(back[j])
+                    if e - a + 1 >= need and e >= checked]
+                for j, i in enumerate(pending)}
+        _search_windows(params, laws, todo, p_min, window, modes, out)
+        checked = known
+        pending = [i for i in pending if not math.isfinite(out[i])]
+    return out
+
+
+def _search_windows(params: list[HopperParams], laws: list[TorqueLaw],
+                    todo: dict[int, list], p_min: np.ndarray, window: int,
+                    modes: ModeCache | None, out: np.ndarray) -> None:
+    """Sample each set's candidate windows at every tick, in order, in batches, until one
+    holds a return (into ``out``)."""
+    while any(todo.values()):
+        sets = [i for i, w in todo.items() if w]
         wins = [(lo, min(hi, lo + window), x) for lo, hi, x in (todo[i][0] for i in sets)]
         width = max(hi - lo for lo, hi, _ in wins)
         ends = np.array([[TICKS[min(lo + k, hi)] for k in range(1, width + 1)]
@@ -239,7 +267,6 @@ def return_times(params: list[HopperParams], gains: list[LawConfig], p: np.ndarr
                 todo[i][0] = (k, run_hi, ys[k - lo])
             else:
                 todo[i] = todo[i][1:]
-    return out
 
 
 def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
@@ -263,20 +290,23 @@ def _first_return(xs: np.ndarray, p_min: float, first_tick: int = 0
 
 def _hops(ev: np.ndarray) -> np.ndarray:
     """(apex height, stance time, stance motor work) of each complete hop of a settling run's
-    events, as :class:`hopper_sim.simulate.HopTracker` tabulates them."""
-    names = EVENT_NAMES
-    rows, hop = [], None
-    for row in ev:
-        kind = names[int(row[1])]
-        if kind == "touchdown":
-            if hop is not None and "apex" in hop:
-                rows.append((hop["apex"], hop["t_lo"] - hop["t_td"], hop["work"]))
-            hop = {"t_td": row[0], "w0": row[6]}
-        elif kind == "liftoff" and hop is not None:
-            hop.update(t_lo=row[0], work=row[6] - hop["w0"])
-        elif kind == "apex" and hop is not None and "t_lo" in hop:
-            hop["apex"] = row[2]
-    return np.array(rows).reshape(-1, 3)
+    events, as :class:`hopper_sim.simulate.HopTracker` tabulates them: from a touchdown to the
+    next, the hop's last liftoff and its last apex after its first liftoff."""
+    kinds = ev[:, 1]
+    td = np.flatnonzero(kinds == _TD)
+    lo = np.flatnonzero(kinds == _LO)
+    ap = np.flatnonzero(kinds == _APEX)
+    if len(td) < 2 or not len(lo) or not len(ap):
+        return np.empty((0, 3))
+    start, end = td[:-1], td[1:]
+    first_lo = np.searchsorted(lo, start, side="right")   # into lo: the first after start
+    last_lo = np.searchsorted(lo, end, side="left") - 1    # the last before end
+    last_ap = np.searchsorted(ap, end, side="left") - 1    # into ap: the last before end
+    lifted = first_lo <= last_lo
+    fl = lo[np.minimum(first_lo, len(lo) - 1)]
+    done = lifted & (last_ap >= 0) & (ap[np.maximum(last_ap, 0)] > fl)
+    s, li, ai = start[done], lo[last_lo[done]], ap[last_ap[done]]
+    return np.column_stack([ev[ai, 2], ev[li, 0] - ev[s, 0], ev[li, 6] - ev[s, 6]])
 
 
 def evaluate_batch(points: list[dict[str, float]], base: HopperParams, gains: LawConfig,

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from hopper_design.sweep import (
+    FIRST_LOOK,
+    HOLD,
     SweepError,
     bar,
     evaluate,
@@ -159,10 +161,14 @@ def test_the_batched_return_time_is_the_single_search_tick_for_tick():
     cases = [(160.0, 10.0, 0.0, 0.0),     # home already
              (80.0, 10.0, 0.012, 0.4), (40.0, 1.0, 0.015, 0.6),  # underdamped: back, out, back
              (160.0, 0.5, 0.015, -0.3), (2.0, 10.0, 0.012, 0.4),  # late: 2.8 s
+             # back 13 and 43 ms before the coarse samples' first stretch ends: still back at
+             # its end, but not yet for HOLD, so found only in the next stretch
+             (27.28, 10.0, 0.012, 0.4), (28.62, 10.0, 0.012, 0.4),
              (0.5, 10.0, 0.02, 0.4)]      # not within the search's 3 s
     gains = [LawConfig(taubar=1.2, kp=kp, kd=kd) for kp, kd, _, _ in cases]
     single = [return_time(PRM, g, p, v) for g, (_, _, p, v) in zip(gains, cases)]
     batch = return_times([PRM] * len(cases), gains, np.array([c[2] for c in cases]),
                          np.array([c[3] for c in cases]))
     assert single[0] == 0.0 and math.isinf(single[-1]) and single[4] > 2.5
+    assert all(FIRST_LOOK - HOLD < t < FIRST_LOOK for t in single[5:7])
     assert batch.tolist() == single

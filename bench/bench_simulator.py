@@ -54,8 +54,8 @@ def main() -> None:
             held.advance(1e-3)
             held.applied_torque()
         step_best = min(step_best, time.perf_counter() - t0)
-    print(f"plant step (set_input, advance 1 ms, applied_torque): {step_best / 20:.1f} us "
-          "(best of 3 x 20,000)")
+    print("plant step (set_input, advance 1 ms, applied_torque): "
+          f"{step_best / 20_000 * 1e6:.1f} us (best of 3 x 20,000)")
 
 
 if __name__ == "__main__":

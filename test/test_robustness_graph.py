@@ -7,6 +7,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from hopper_msgs.msg import HopperState, LegSensors, TorqueCommand
 from hopper_runtime.node import LEASE
+from hopper_sim.hybrid import HybridSimulator
+from hopper_sim.model import Phase, State
+from hopper_sim.params import load_yaml_section, params_from_yaml
 
 QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -50,6 +53,33 @@ def _apexes(truth, t0, t1):
             out.append(best - 0.595)
             best = None
     return out
+
+
+def _replayed_flight(truth, sensors, t_sample, cfg):
+    """The first flight after the period that ends at sample time ``t_sample``, simulated on
+    the plant's own model from its true state at that period's start, with the torque each
+    sensor sample says was commanded for its period, as the plant steps: the body heights at
+    the flight's sample times, simulated and recorded, and the model's l0."""
+    params = params_from_yaml(cfg)
+    dt = 1.0 / float(load_yaml_section(cfg, "plant")["control_rate"])
+    start = max((m for m in truth if _t(m) < t_sample - 1e-6), key=_t)
+    t_from = _t(start)
+    sim = HybridSimulator(params)
+    sim.reset(State(start.body_height, start.body_velocity, start.actuator_length,
+                    start.actuator_velocity), Phase(start.phase), t=_t(start))
+    recorded = {round(_t(m), 6): m for m in truth}
+    model, seen, flown = [], [], False
+    for s in sorted((m for m in sensors if _t(m) > t_from + 1e-6), key=_t):
+        sim.set_input(s.commanded_torque)
+        sim.advance(dt)
+        flying = sim.phase == Phase.FLIGHT
+        if flown and not flying:
+            break
+        if flying:
+            flown = True
+            model.append(sim.state.z)
+            seen.append(recorded[round(_t(s), 6)].body_height)
+    return model, seen, params.l0
 
 
 def _pause(g, on: bool) -> float:
@@ -120,10 +150,15 @@ def test_controller_killed_mid_stance_then_restarted(tmp_path):
         first = next(i for i, m in enumerate(after) if m.motor_torque == 0.0)
         assert _t(after[first]) - t_last < 0.05  # the first sample the controller missed
         assert all(m.motor_torque == 0.0 for m in after[first:])
-        # the flight after the kill got no push for the rest of its stance: it is lower
+        # the flight after the kill got no push for the rest of its stance: lower, and the
+        # plant's own model with zero torque from the first period the controller missed (how
+        # much lower depends on how much of the stance's thrust had gone in)
         assert g.spin_until(lambda: _t(truth[-1]) > t_restart + 10.0, timeout=180)
         passive = _apexes(truth, t_kill, t_kill + 0.8)
-        assert passive and passive[0] < 0.9 * before[-1], (before, passive)
+        assert passive and passive[0] < before[-1], (before, passive)
+        model, seen, l0 = _replayed_flight(truth, sensors, _t(after[first]), cfg)
+        assert len(model) > 100 and max(abs(a - b) for a, b in zip(model, seen)) < 1e-9
+        assert abs(max(model) - l0 - passive[0]) < 1e-9, (max(model), passive)
         _assert_resumed(_apexes(truth, t_restart, t_restart + 10.0))
         assert any(m.motor_torque > 0.5 for m in sensors if _t(m) > t_restart)
     finally:

@@ -173,20 +173,33 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
         if id(p) not in vectors:
             vectors[id(p)] = param_vector(p)
     prms = np.array([vectors[id(p)] for p in params]).reshape(n, len(kb.PARAM_NAMES))
-    law_arr = np.array([law_array(law) for law in laws]).reshape(n, 2, 6)
+    rows_of: dict[int, np.ndarray] = {}  # and one law
+    for law in laws:
+        if id(law) not in rows_of:
+            rows_of[id(law)] = law_array(law)
+    law_arr = np.array([rows_of[id(law)] for law in laws]).reshape(n, 2, 6)
+    x = np.array(x0, dtype=float).reshape(n, 4)
     y0 = np.zeros((n, 6))
-    ph0 = np.zeros(n, dtype=np.int64)
+    y0[:, :4] = x
+    y0[:, 4] = 1.0
+    y0[:, 5] = inputs[:, 0]
+    # the single run's checks (initial_phase), for all sets at once; a set that fails one is
+    # checked again by initial_phase itself, for its message
+    l0, p_min = prms[:, kb.L0], prms[:, kb.PMIN]
+    given = np.array([-1 if f is None else int(f) for f in phases], dtype=np.int64)
+    ph0 = np.where(given >= 0, given,
+                   np.where(x[:, 0] > l0, int(Phase.FLIGHT), int(Phase.STANCE))).astype(np.int64)
+    fine = (np.all(np.isfinite(x), axis=1) & (x[:, 2] >= p_min)
+            & ~((ph0 == int(Phase.FLIGHT)) & (x[:, 0] < l0))
+            & ~((ph0 == int(Phase.STANCE)) & (x[:, 0] > l0)))
     errors: list[str | None] = [None] * n
-    for i, (p, x, f) in enumerate(zip(params, x0, phases)):
+    for i in np.flatnonzero(~fine).tolist():
         try:
-            ph0[i] = int(initial_phase(State(*x), p, f))  # the single run's checks
+            ph0[i] = int(initial_phase(State(*x0[i]), params[i], phases[i]))
         except ModelError as exc:
             if strict:
                 raise ModelError(f"set {i}: {exc}") from exc
             errors[i] = str(exc)
-        y0[i, :4] = x
-        y0[i, 4] = 1.0
-        y0[i, 5] = inputs[i, 0]
     span = float(np.max(ends[:, -1] - t0, initial=0.0)) if n else 0.0
     cap = int(events_per_second * max(span, 0.0)) + 64
     todo = np.array([i for i in range(n) if errors[i] is None], dtype=np.int64)
@@ -230,15 +243,16 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
                      ends[rows], reselect, HybridSimulator.max_step, ev, n_ev, status, y_end,
                      ph_end, w, hp, smp, stop_hops, ledger)
         todo = rows
-        for j, i in enumerate(todo.tolist()):
-            if status[j] not in (0, 4):
-                if strict:
-                    raise ModelError(f"set {i}: {kb.STATUS[status[j]]}")
-                errors[i] = kb.STATUS[status[j]]
-            if status[j] == 0:
-                events[i] = ev[j, :n_ev[j]].copy()
-                final[i], final_phase[i], work[i], hops[i] = y_end[j, :4], ph_end[j], w[j], hp[j]
-                samples[i] = smp[j]
+        for j in np.flatnonzero((status != 0) & (status != 4)).tolist():
+            if strict:
+                raise ModelError(f"set {todo[j]}: {kb.STATUS[status[j]]}")
+            errors[todo[j]] = kb.STATUS[status[j]]
+        done = status == 0
+        ok = todo[done]
+        final[ok], final_phase[ok], samples[ok] = y_end[done, :4], ph_end[done], smp[done]
+        work[ok], hops[ok] = w[done], hp[done]
+        for j, i in zip(np.flatnonzero(done).tolist(), ok.tolist()):
+            events[i] = ev[j, :n_ev[j]].copy()
         todo = todo[status == 4]  # the event buffer was too small: again with a larger one
         cap *= 4
     if modes is None:

@@ -113,7 +113,7 @@ class ModeCache:
 
 
 def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
-                   x0: Sequence[State], duration: float | np.ndarray,
+                   x0: Sequence[State] | np.ndarray, duration: float | np.ndarray,
                    events_per_second: float = 40.0, phases: Sequence[Phase | None] | None = None,
                    strict: bool = True, stop_hops: int = 0,
                    modes: ModeCache | None = None, ledger: bool = True) -> BatchResult:
@@ -136,7 +136,8 @@ def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
 
 
 def sample_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
-                 x0: Sequence[State], ends: np.ndarray, inputs: np.ndarray | None = None,
+                 x0: Sequence[State] | np.ndarray, ends: np.ndarray,
+                 inputs: np.ndarray | None = None,
                  t0: np.ndarray | None = None, phases: Sequence[Phase | None] | None = None,
                  reselect: bool = False, events_per_second: float = 40.0,
                  strict: bool = True, modes: ModeCache | None = None,
@@ -158,7 +159,8 @@ def sample_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
                 0, modes, ledger)
 
 
-def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence[State],
+def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
+         x0: Sequence[State] | np.ndarray,
          t0: np.ndarray, inputs: np.ndarray, ends: np.ndarray, reselect: bool,
          events_per_second: float, phases: Sequence[Phase | None] | None,
          strict: bool, stop_hops: int, modes: ModeCache | None,
@@ -195,7 +197,7 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], x0: Sequence
     errors: list[str | None] = [None] * n
     for i in np.flatnonzero(~fine).tolist():
         try:
-            ph0[i] = int(initial_phase(State(*x0[i]), params[i], phases[i]))
+            ph0[i] = int(initial_phase(State(*x[i].tolist()), params[i], phases[i]))
         except ModelError as exc:
             if strict:
                 raise ModelError(f"set {i}: {exc}") from exc

@@ -146,7 +146,9 @@ def return_maps(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], ws: n
             errors[i] = f"touchdown velocity {float(ws[i, 0])} m/s is not falling"
         else:
             todo.append(i)
-    x0 = [State(params[i].l0, ws[i, 0], max(ws[i, 1], params[i].p_min), ws[i, 2]) for i in todo]
+    lim = np.array([(params[i].l0, params[i].p_min) for i in todo]).reshape(-1, 2)
+    x0 = np.column_stack([lim[:, 0], ws[todo, 0], np.maximum(ws[todo, 1], lim[:, 1]),
+                          ws[todo, 2]])
     res = simulate_batch([params[i] for i in todo], [laws[i] for i in todo], x0, max_hop_time,
                          phases=[Phase.STANCE] * len(todo), strict=False, stop_hops=1,
                          modes=modes, ledger=False)

@@ -180,6 +180,7 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
         if id(law) not in rows_of:
             rows_of[id(law)] = law_array(law)
     law_arr = np.array([rows_of[id(law)] for law in laws]).reshape(n, 2, 6)
+    robot_law = np.concatenate([prms, law_arr.reshape(n, 12)], axis=1)  # a set's mode key
     x = np.array(x0, dtype=float).reshape(n, 4)
     y0 = np.zeros((n, 6))
     y0[:, :4] = x
@@ -223,7 +224,7 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
         hp = np.zeros(m, dtype=np.int64)
         smp = np.zeros((m, ends.shape[1], 6))
         # sets of one robot and law share the modes built: the engine runs them as a group
-        keys = [prms[i].tobytes() + law_arr[i].tobytes() for i in todo]
+        keys = [row.tobytes() for row in robot_law[todo]]
         order = sorted(range(m), key=keys.__getitem__)
         # ... of at most a share of the sets, so that one robot's many runs use every core
         most = max(1, -(-m // (2 * numba.get_num_threads())))

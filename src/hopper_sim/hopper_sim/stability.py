@@ -157,11 +157,11 @@ def return_maps(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], ws: n
             errors[i] = f"{res.errors[j]} in the hop from {ws[i].tolist()}"
             continue
         ev = res.events[j]  # the run ended at its first touchdown, if there was one
-        kinds = ev[:, 1]
-        if len(ev) and kinds[-1] == _TD and np.any(kinds == _LO):
+        kinds = ev[:, 1].tolist()  # a few events: a list is quicker than numpy here
+        if kinds and kinds[-1] == _TD and _LO in kinds:
             out[i] = ev[-1, 8:11]  # zdot, p, pdot before the touchdown
-            apexes = ev[kinds == _APEX, 2]
-            apex[i] = apexes[-1] if len(apexes) else np.nan
+            last = next((k for k in range(len(kinds) - 1, -1, -1) if kinds[k] == _APEX), -1)
+            apex[i] = ev[last, 2] if last >= 0 else np.nan
         else:
             errors[i] = "the hop did not come back to the ground (it died out or locked)"
     return out, apex, errors

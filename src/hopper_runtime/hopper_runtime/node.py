@@ -159,9 +159,10 @@ BEST_EFFORT_FLUSH = 0.2  # s, for what the best-effort writers last sent to leav
 TEARDOWN_LIMIT = 5.0  # s, for destroying the nodes and the context once delivered
 EXIT_STUCK_AFTER = DELIVER_LIMIT + BEST_EFFORT_FLUSH + TEARDOWN_LIMIT + 0.5  # s: see _leave
 EXIT_STUCK = -int(signal.SIGALRM)  # exit code of a process whose middleware hung at exit
+ON_EXIT_LIMIT = 2.0  # s, the longest a node's on_exit may take (the plant's wait for a recorder)
 # a process that has not ended this long after SIGINT is stuck where nothing ends it: the
-# longest on_exit (the plant's 2 s for a recorder to catch up), the exit's own limit, a margin
-EXIT_GRACE = 2.0 + EXIT_STUCK_AFTER + 10.0
+# longest on_exit, the exit's own limit, a margin
+EXIT_GRACE = ON_EXIT_LIMIT + EXIT_STUCK_AFTER + 10.0
 
 
 def deliver(nodes: list, limit: float) -> list[str]:

@@ -302,7 +302,7 @@ class PlantCore:
             self.rt_origin = now - self.sim.t
 
     def let_recorder_catch_up(self, take: Callable[[], float | None],
-                              sleep: Callable[[float], None], limit: float = 2.0) -> None:
+                              sleep: Callable[[float], None], limit: float) -> None:
         """Stopping: wait up to ``limit`` [s] until the recorder is within its report interval
         of the last sample; ``take()`` gives the next progress report's time or None."""
         end = self.clock() + limit

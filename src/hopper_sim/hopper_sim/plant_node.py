@@ -138,14 +138,15 @@ class Plant(Node):
         return res
 
     def on_exit(self) -> None:
-        """Report once more, and give a recorder that is behind up to 2 s to catch up before
-        the writers go, which drops what it has not received (not one that has left already:
-        ``./hopper run`` stops the recorder first)."""
+        """Report once more, and give a recorder that is behind up to ``ON_EXIT_LIMIT`` (2 s)
+        to catch up before the writers go, which drops what it has not received (not one that
+        has left already: ``./hopper run`` stops the recorder first)."""
         self.report()
         if self.progress_sub is not None and self.progress_sub.get_publisher_count():
             take = rn.take_one(self.progress_sub)
             self.core.let_recorder_catch_up(lambda: rc.stamp_ns(m) * 1e-9 if (m := take())
-                                            is not None else None, time.sleep)
+                                            is not None else None, time.sleep,
+                                            rn.ON_EXIT_LIMIT)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -235,9 +235,9 @@ def test_stopping_waits_for_a_recorder_behind_but_not_forever():
     def sleep(dt):
         clock.t += dt
 
-    core.let_recorder_catch_up(lambda: next(reports, None), sleep)
+    core.let_recorder_catch_up(lambda: next(reports, None), sleep, 2.0)
     assert core.brake.recorded == 0.99
     core.brake.progress(0.5)
     start = clock.t
-    core.let_recorder_catch_up(lambda: None, sleep)
+    core.let_recorder_catch_up(lambda: None, sleep, 2.0)
     assert clock.t - start == pytest.approx(2.0, abs=0.01)

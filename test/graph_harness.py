@@ -17,7 +17,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pytest
+
 from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK
+
+# A test whose graph runs on wall-clock time (the hardware driver against its emulated board,
+# the realtime plant). ``./hopper test`` runs the others on pytest-xdist, then these in one
+# process with nothing of the suite beside them: two realtime chains at once made a swap
+# run's hopping collapse (late torques), and a lockstep graph beside one starves it too.
+REALTIME = pytest.mark.realtime
 
 _DOMAIN_LOCK = threading.Lock()
 _next_domain = [100 + (os.getpid() % 60) * 2]

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from graph_harness import EMULATED_BOARD, Graph, run_cli
+from graph_harness import EMULATED_BOARD, REALTIME, Graph, run_cli
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from hopper_hw import odrive_ascii as oa
@@ -20,6 +20,7 @@ from hopper_msgs.msg import LegSensors, TorqueCommand
 # best effort: the driver's reliable writers keep 1 s of history, and a reliable reader in this
 # Python test process would fall behind 1 kHz samples and see /diagnostics seconds late
 QOS = QoSProfile(depth=20, reliability=ReliabilityPolicy.BEST_EFFORT)
+pytestmark = REALTIME  # every test here runs the driver on wall-clock time
 WATCHDOG = 0.3  # s, the fault tests' device watchdog (see _driver_graph)
 
 
@@ -263,14 +264,19 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
         # among hops of 108-113 mm, the hop after each as high as before: the stalled chain's
         # apex, not the leg's, and a disturbed run like the others
         a_hw, steady = _steadiness(apexes)
-        if not (disarmed or few or steady < 8):
+        # two realtime graphs at once once starved the chain for seconds: its late torques
+        # did negative work and the hopping died out, armed, to a steady 0 mm (a run the host
+        # disturbed as the others; a leg that really hops low still fails after the retries)
+        low = a_hw < 0.5 * a_sim
+        if not (disarmed or few or steady < 8 or low):
             break
         if attempt < tries - 1:  # said in the run's summary, so that a retry is never silent
             import warnings
 
             why = ("the driver was disarmed after arming" if disarmed
                    else f"{len(apexes)} hops, fewer than 30" if few
-                   else f"{steady} of the last 10 hops within 10 mm of their median")
+                   else f"{steady} of the last 10 hops within 10 mm of their median"
+                   if steady < 8 else f"hops of {a_hw:.4f} m, under half the simulator's")
             warnings.warn(f"swap run ({transport}), try {attempt + 1}: {why}; retrying "
                           f"(output: {tmp_path / f'try{attempt}' / 'run.log'})", stacklevel=1)
     assert hw.returncode == 0, hw.stdout + hw.stderr

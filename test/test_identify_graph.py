@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from graph_harness import EMULATED_BOARD, run_cli
+from graph_harness import EMULATED_BOARD, REALTIME, run_cli
 
 TRUE = {"F_p": 3.5, "F_z": 2.5, "F_a": 1.0, "c": 8.0}  # none of them Table 1's
 
@@ -59,6 +59,7 @@ def test_identify_recovers_friction_and_damping_from_a_simulator_bag(sim_bag, tm
     assert max(errors0) > 2 * max(errors), (errors0, errors)
 
 
+@REALTIME
 def test_identify_works_unchanged_on_a_hardware_driver_bag(tmp_path):
     from hopper_bringup.config import default_config
 

@@ -2,7 +2,7 @@
 
 import math
 
-from graph_harness import Graph
+from graph_harness import REALTIME, Graph
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_msgs.msg import LegSensors, PlantInfo, TorqueCommand
@@ -108,6 +108,7 @@ def test_bad_parameter_names_itself_at_start_up(tmp_path):
         g.close()
 
 
+@REALTIME
 def test_realtime_mode_holds_a_command_then_drops_a_stale_one_to_zero(tmp_path):
     g = Graph(tmp_path)
     try:

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
-from graph_harness import EMULATED_BOARD, Graph
+from graph_harness import EMULATED_BOARD, REALTIME, Graph
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_msgs.msg import HopSummary, LegSensors
@@ -227,6 +227,7 @@ def test_ros2_launch_arguments_reach_their_nodes(graph, tools, tmp_path):
     assert tools.stop(launch) == 0, tools.log(launch)[-3000:]
 
 
+@REALTIME
 def test_ros2_launch_the_hardware_driver_against_the_emulated_board(graph, tools, tmp_path):
     link = tmp_path / "odrive"
     emu = tools.start("run", "hopper_hw", "emulator", *EMULATED_BOARD, "--params", _config(),

@@ -73,7 +73,7 @@ class Driver(Node):
         for name in ("arm", "disarm", "estop"):
             self.create_service(Trigger, f"~/{name}", getattr(self, f"on_{name}"))
         self.last_tick = 0.0
-        if hasattr(self.core.device, "on_estimate"):
+        if self.core.device.sends_cycles:
             # a board that sends its estimates by itself (CAN): one sample per estimate, ticked
             # from the bus's receive thread through a guard condition; the timer only keeps the
             # connection and the housekeeping going while no estimate comes

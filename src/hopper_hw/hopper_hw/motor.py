@@ -38,6 +38,10 @@ class DeviceStatus:
 
 
 class MotorController(ABC):
+    # a board that sends its cycles by itself (CAN's cyclic estimates) says so, and has an
+    # ``on_estimate`` callback the driver ticks on; a board read on request is ticked by a timer
+    sends_cycles = False
+
     @abstractmethod
     def open(self) -> None: ...
 

@@ -188,6 +188,7 @@ def load_endpoints(path: str) -> dict[str, tuple[int, str]]:
 
 class ODriveCan(MotorController):
     SUPPORTED = (((0, 6, 11), (0, 6, 11)),)
+    sends_cycles = True       # the estimates come every ENCODER_RATE_MS: on_estimate
     ARM_TIMEOUT = 0.2         # s, as over ASCII
     REPLY_TIMEOUT = 0.05      # s, for an answer the driver asked for
     HEARTBEAT_TIMEOUT = 0.35  # s: over three heartbeats (100 ms) missed is a lost link

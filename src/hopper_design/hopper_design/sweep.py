@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hopper_sim._engine import EVENT_NAMES
+from hopper_sim._engine import EV_APEX, EV_LO, EV_TD
 from hopper_sim.batch import ModeCache, sample_batch, simulate_batch, use_cores
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw
 from hopper_sim.law_config import LawConfig
@@ -186,7 +186,6 @@ def _ticks() -> np.ndarray:
 
 
 TICKS = _ticks()
-_TD, _LO, _APEX = (EVENT_NAMES.index(k) for k in ("touchdown", "liftoff", "apex"))
 
 
 def return_times(params: list[HopperParams], gains: list[LawConfig], p: np.ndarray,
@@ -293,9 +292,9 @@ def _hops(ev: np.ndarray) -> np.ndarray:
     events, as :class:`hopper_sim.simulate.HopTracker` tabulates them: from a touchdown to the
     next, the hop's last liftoff and its last apex after its first liftoff."""
     kinds = ev[:, 1]
-    td = np.flatnonzero(kinds == _TD)
-    lo = np.flatnonzero(kinds == _LO)
-    ap = np.flatnonzero(kinds == _APEX)
+    td = np.flatnonzero(kinds == EV_TD)
+    lo = np.flatnonzero(kinds == EV_LO)
+    ap = np.flatnonzero(kinds == EV_APEX)
     if len(td) < 2 or not len(lo) or not len(ap):
         return np.empty((0, 3))
     start, end = td[:-1], td[1:]
@@ -359,10 +358,10 @@ def _evaluate_stages(rows: list[dict], ok: list[int], prms: list[HopperParams],
             row["mean_stance_power"] = float(np.mean(last[:, 2] / last[:, 1]))
         steady = len(hops) >= 5 and np.ptp(hops[-5:, 0]) <= 1e-3
         row["settled"] = int(steady and row["apex_above_l0"] > 1e-3)
-        td = ev[ev[:, 1] == EVENT_NAMES.index("touchdown")]
+        td = ev[ev[:, 1] == EV_TD]
         if row["settled"]:  # Newton starts from the settled hopping
             guess[j] = td[-1, 7:11][[1, 2, 3]]
-        lo = ev[ev[:, 1] == EVENT_NAMES.index("liftoff")]
+        lo = ev[ev[:, 1] == EV_LO]
         if len(lo):
             lift[j] = lo[-1, 4:6]  # p, pdot after the last liftoff
     run_ok = [j for j, i in enumerate(ok) if settle.errors[j] is None]

@@ -159,6 +159,18 @@ def sample_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
                 0, modes, ledger)
 
 
+def _each_once(items: Sequence, build) -> list[np.ndarray]:
+    """build(item) for every item, called once per distinct object."""
+    made: dict[int, np.ndarray] = {}
+    out = []
+    for item in items:
+        row = made.get(id(item))
+        if row is None:
+            row = made[id(item)] = build(item)
+        out.append(row)
+    return out
+
+
 def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
          x0: Sequence[State] | np.ndarray,
          t0: np.ndarray, inputs: np.ndarray, ends: np.ndarray, reselect: bool,
@@ -170,16 +182,9 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
     if not (len(laws) == n and len(x0) == n and len(phases) == n):
         raise ValueError(f"params, laws, x0 and phases must have one entry per set: {n}, "
                          f"{len(laws)}, {len(x0)}, {len(phases)}")
-    vectors: dict[int, np.ndarray] = {}  # sets often share one robot: build its vector once
-    for p in params:
-        if id(p) not in vectors:
-            vectors[id(p)] = param_vector(p)
-    prms = np.array([vectors[id(p)] for p in params]).reshape(n, len(kb.PARAM_NAMES))
-    rows_of: dict[int, np.ndarray] = {}  # and one law
-    for law in laws:
-        if id(law) not in rows_of:
-            rows_of[id(law)] = law_array(law)
-    law_arr = np.array([rows_of[id(law)] for law in laws]).reshape(n, 2, 6)
+    # sets often share one robot and one law: each one's engine rows are built once
+    prms = np.array(_each_once(params, param_vector)).reshape(n, len(kb.PARAM_NAMES))
+    law_arr = np.array(_each_once(laws, law_array)).reshape(n, 2, 6)
     robot_law = np.concatenate([prms, law_arr.reshape(n, 12)], axis=1)  # a set's mode key
     x = np.array(x0, dtype=float).reshape(n, 4)
     y0 = np.zeros((n, 6))

@@ -292,6 +292,7 @@ class _Listener:
         self.hop_sub = self.node.create_subscription(HopSummary, "/hopper/hop_summary",
                                                      self.on_hop, qos)
         self.finished = False
+        self.last_hop_at = 0.0  # monotonic time of the newest hop summary
         self.driver_state = None
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 10)
 
@@ -331,18 +332,21 @@ class _Listener:
             if time.monotonic() - start > args.wall_limit:
                 print("hopper run: wall-clock limit reached", file=sys.stderr)
                 return "plant"
-        # the summary of the last hop may still be on its way; and where this node has not
-        # matched the controller's summary writer yet (seen once in a fresh clone: the run
-        # hopped, this node printed no hop), the writer keeps the last 100 for a late reader
-        end = time.monotonic() + 0.3
-        late = self.hop_sub.get_publisher_count() == 0
+        # the summary of the last hop may still be on its way; and where the controller's
+        # summary writer has not matched this node yet (seen in fresh clones and on a busy CI
+        # machine: the run hopped, this node printed no hop), the writer keeps the last 100
+        # for a late reader. Matching is two-sided: this reader counting the writer does not
+        # mean the writer has matched this reader, so no hop at all yet means waiting for the
+        # history up to LATE_MATCH, whatever the count says
+        quiet = 0.3
         matched_by = time.monotonic() + LATE_MATCH
         while True:
+            seen = len(self.rows)
             self.rclpy.spin_once(self.node, timeout_sec=0.05)
             now = time.monotonic()
-            if late and self.hop_sub.get_publisher_count():
-                late, end = False, now + 0.3  # matched late: take the history it sends
-            if now >= end and (not late or now >= matched_by):
+            if len(self.rows) != seen:
+                self.last_hop_at = now
+            if now - self.last_hop_at >= quiet and (self.rows or now >= matched_by):
                 break
         kind = "simulated" if args.plant == "sim" else "on the hardware"
         print(f"hopper run: {self.now:.2f} s {kind} in {time.monotonic() - start:.1f} s wall",

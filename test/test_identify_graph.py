@@ -105,7 +105,10 @@ def test_identify_works_unchanged_on_a_hardware_driver_bag(tmp_path):
     # (a quiet 4 s run: 2,220 writes for 2,512 samples; beside two busy loops: 1,971 for 2,157)
     run = load(bag)
     assert run.applied is not None and len(run.applied) > 0.25 * len(run.t), len(run.t)
-    assert run.t[0] <= run.applied[0, 0] and run.applied[-1, 0] <= run.t[-1] + 0.1
+    # on the samples' clock: a write answers a sample, though the recorder may have matched
+    # the sensor stream a little after the write stream (beside two busy loops the first
+    # write came 2 ms before the first sample recorded); a clock mix-up is off by far more
+    assert run.t[0] - 0.1 <= run.applied[0, 0] and run.applied[-1, 0] <= run.t[-1] + 0.1
     assert np.all(np.diff(run.applied[:, 0]) >= 0)
     line = next(ln for ln in res.stdout.splitlines() if "restarted every apex" in ln)
     rms_mm = float(line.split("RMS error")[1].split("mm")[0])

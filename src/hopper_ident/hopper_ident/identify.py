@@ -243,6 +243,9 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
     sparsity[:, :ng] = 1
     for j in range(len(segs)):
         sparsity[offsets[j]:offsets[j + 1], ng + 4 * j:ng + 4 * j + 4] = 1
+    # in the form the solver takes, once (from lil it converted both on every call)
+    sparsity = sparsity.tocsc()
+    state_sparsity = sparsity[:, ng:]
     procs = workers if workers is not None else min(os.cpu_count() or 1, 4)
     if not stepwise:
         use_cores(workers)
@@ -291,7 +294,7 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
         head = theta0[:ng]
         with_head = lambda x: np.concatenate([head, x])  # noqa: E731
         states = least_squares(lambda x: fun(with_head(x)), theta0[ng:],
-                               jac_sparsity=sparsity[:, ng:], **{
+                               jac_sparsity=state_sparsity, **{
                                    **opts, "bounds": (lo[ng:], hi[ng:]), "x_scale": scale[ng:],
                                    "max_nfev": 10},
                                **({} if stepwise else {"workers": _Batched(ev, with_head,

@@ -23,6 +23,8 @@ Nothing here is called per event from Python.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit, prange
 
@@ -39,7 +41,11 @@ G_CONTACT, G_UNLOCK, G_VELZ, G_SLIPZ, G_STOP, G_VELP, G_SLIPP, G_RELEASE, G_TORQ
 _GUARD_EVENT = np.array([-1, 11, -1, 8, -1, -1, 9, 10, 7])
 
 STATUS = ("ok", "event storm (Zeno)", "mode too stiff for the grid step", "too many modes",
-          "event buffer full")
+          "event buffer full", "a mode to build")
+# select's answer where a mode it must look at is not built yet, and the status with which
+# run and run_pieces return then: build_pending builds it, and the same call goes on
+NEED_MODE = -4
+S_BUILD = 5
 EV_COLS = 11
 LEDGER_NAMES = ("motor_work", "screw_loss", "damping_loss", "friction_loss", "touchdown_loss",
                 "liftoff_loss", "stop_loss", "lock_loss")
@@ -52,6 +58,12 @@ Z, ZD, P, PD, ONE, U = range(6)
 # loops may be vectorised (reassociated sums, fused multiply-adds); inf and NaN keep their
 # meaning, which the event logic relies on
 FAST = {"contract", "reassoc", "nsz", "arcp"}
+# the integration's functions (from the batch's run_pieces and the single run's run down to
+# the guards' series) are compiled without numba's reference counting (_nrt=False): they
+# allocate nothing and hand no new array to counted code, and the atomic count updates on
+# every array (and on every member of the store's tuple) passed per call and per view were
+# most of a replay's time. What allocates (the store, a mode's build) keeps its counting
+LEAN: dict[str, Any] = {"_nrt": False}  # numba's private flag (its typing stubs omit it)
 STUCK, STOP, LOCK = 0, 2, 3
 V_LOCK = 0.01
 ZENO_LIMIT = 200
@@ -66,7 +78,7 @@ MAX_MODES = 48        # distinct modes one run may use (there are 160)
 W_ROWS = 10
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _horner(c: np.ndarray, t: float) -> float:
     acc = 0.0
     for k in range(c.shape[0] - 1, -1, -1):
@@ -74,7 +86,7 @@ def _horner(c: np.ndarray, t: float) -> float:
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _dhorner(c: np.ndarray, t: float) -> float:
     acc = 0.0
     for k in range(c.shape[0] - 1, 0, -1):
@@ -82,7 +94,7 @@ def _dhorner(c: np.ndarray, t: float) -> float:
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _start_sign(g0: float, d0: float, c2: float) -> float:
     """The side a guard starts on: its sign, or near zero that of its rate (or curvature)."""
     if abs(g0) <= NEAR_ZERO + NEAR_T * abs(d0):
@@ -113,7 +125,14 @@ def _mm_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
                     out[i, j] += ail * b[l, j]
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, **LEAN)
+def _copy(dst: np.ndarray, src: np.ndarray, n: int) -> None:
+    """dst[:n] = src[:n] by a loop (an array assignment needs numba's reference counting)."""
+    for i in range(n):
+        dst[i] = src[i]
+
+
+@njit(cache=True, fastmath=FAST, **LEAN)
 def _mv_into(a: np.ndarray, y: np.ndarray, rows: int, out: np.ndarray) -> None:
     """out[:rows] = a[:rows] @ y by loops (out must not overlap y)."""
     for i in range(rows):
@@ -146,22 +165,22 @@ def _piece_vec(prm: np.ndarray, law: np.ndarray, phase: int, piece: int) -> np.n
     return v
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _friction(prm: np.ndarray, phase: int) -> tuple[float, float]:
     return (prm[FZS] if phase == 1 else prm[FZF]), prm[FA]
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _cz_index(cz: int) -> int:
     return 0 if cz == 0 else (1 if cz == 1 else (2 if cz == -1 else 3))
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _cp_index(cp: int) -> int:
     return 0 if cp == 0 else (1 if cp == 1 else (2 if cp == -1 else 3))
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _mode_key(phase: int, cz: int, cp: int, piece: int) -> int:
     """The store's slot of a mode (phase, z friction, p friction or stop, torque piece)."""
     return ((phase * 4 + _cz_index(cz)) * 4 + _cp_index(cp)) * 5 + piece
@@ -178,7 +197,10 @@ def new_store(damping: bool):
     ledger books per metre, and the options ([damping]); then scratch space for the
     integration, so that it allocates nothing per event (a store serves one run at a time):
     the guards' series, the W_* vectors, the state's series, the motor-work integral's terms,
-    the guards hit and the event kinds, the friction options."""
+    the guards hit and the event kinds, the friction options; last, per mode, the transition
+    matrices over the last two step lengths shorter than the grid step (their lengths, NaN
+    where none, and which one goes next): a replay's pieces mostly have one length; and the
+    key (phase, cz, cp, piece) of the mode :func:`select` asks to be built."""
     m = MAX_MODES
     vec = np.zeros((W_ROWS, MAX_G))
     vec[W_EPD, PD] = 1.0
@@ -193,7 +215,9 @@ def new_store(damping: bool):
             np.array([1 if damping else 0], np.int64),
             np.empty((MAX_G, MAX_ORDER)), vec, np.empty((MAX_ORDER, NY)),
             np.empty((3, 2 * MAX_ORDER)), np.zeros((2, MAX_G), np.bool_),
-            np.empty((2, 4), np.int64))
+            np.empty((2, 4), np.int64),
+            (np.full((m, 2), np.nan), np.empty((m, 2, NY, NY)), np.zeros(m, np.int64),
+             np.zeros(4, np.int64)))
 
 
 @njit(cache=True)
@@ -371,6 +395,7 @@ def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,
     KEY[idx, 2] = cp
     KEY[idx, 3] = piece
     DV[idx] = damp_rate
+    st[28][0][idx, :] = np.nan  # no short-step transition kept yet
     FR[idx, 0] = fz_mag * cz if free_z else 0.0
     FR[idx, 1] = fp_mag * cp if free_p else 0.0
     slot[key] = idx
@@ -421,12 +446,12 @@ def pieces(prm: np.ndarray, law: np.ndarray) -> np.ndarray:
     return pv
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _dot6(a: np.ndarray, y: np.ndarray) -> float:
     return a[0] * y[0] + a[1] * y[1] + a[2] * y[2] + a[3] * y[3] + a[4] * y[4] + a[5] * y[5]
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _rowdot(M: np.ndarray, m: int, i: int, y: np.ndarray) -> float:
     """M[m, i] . y, summed in _mv's order (no view, no allocation)."""
     acc = 0.0
@@ -435,7 +460,7 @@ def _rowdot(M: np.ndarray, m: int, i: int, y: np.ndarray) -> float:
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _applied(pv: np.ndarray, phase: int, y: np.ndarray) -> int:
     """Bit mask of the pieces (law, hi_flat, hi_slope, lo_flat, lo_slope) giving the applied
     torque at y."""
@@ -456,7 +481,7 @@ def _applied(pv: np.ndarray, phase: int, y: np.ndarray) -> int:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _bits(mask: int) -> int:
     n = 0
     while mask:
@@ -465,7 +490,7 @@ def _bits(mask: int) -> int:
     return n
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _consistent(A_: np.ndarray, HZ: np.ndarray, HP: np.ndarray, KEY: np.ndarray,
                 prm: np.ndarray, pv: np.ndarray, m: int, y: np.ndarray, fz_mag: float,
                 fp_mag: float, ydot: np.ndarray, ahead: np.ndarray) -> bool:
@@ -499,23 +524,39 @@ def _consistent(A_: np.ndarray, HZ: np.ndarray, HP: np.ndarray, KEY: np.ndarray,
 
 
 @njit(cache=True)
-def select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
-           y: np.ndarray, h: float) -> int:
-    """The mode consistent at y (ties looked ahead), built if new; negative: a status (-2 too
-    stiff). A store that is full is emptied and filled anew (a long replay of recorded torques
-    can visit more modes than it holds; the modes built again are the same)."""
-    m = _select(st, prm, law, pv, phase, y, h)
+def build_pending(st, prm: np.ndarray, law: np.ndarray, h: float) -> int:
+    """Build the mode :func:`select` asked for (it returned NEED_MODE): 0, or -2 where its
+    series does not converge on the grid step. A store that is full is emptied and filled
+    anew (a long replay of recorded torques can visit more modes than it holds; the modes
+    built again are the same)."""
+    pend = st[28][3]
+    m = _mode(st, prm, law, pend[0], pend[1], pend[2], pend[3], h)
     if m == -1:
         st[0][:] = -1   # no mode is built
         st[13][0] = 0   # none counted
-        m = _select(st, prm, law, pv, phase, y, h)
-    return m
+        m = _mode(st, prm, law, pend[0], pend[1], pend[2], pend[3], h)
+    return min(m, 0)
 
 
 @njit(cache=True)
-def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
-            y: np.ndarray, h: float) -> int:
-    """:func:`select` in a store with room (-1: it is full)."""
+def select_built(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
+                 y: np.ndarray, h: float) -> int:
+    """:func:`select`, building the modes it asks for; negative: a status (-2 too stiff)."""
+    while True:
+        m = select(st, prm, law, pv, phase, y, h)
+        if m != NEED_MODE:
+            return m
+        built = build_pending(st, prm, law, h)
+        if built < 0:
+            return built
+
+
+@njit(cache=True, **LEAN)
+def select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
+           y: np.ndarray, h: float) -> int:
+    """The mode consistent at y (ties looked ahead), among those built: NEED_MODE where one
+    to look at is not built yet (its key is left in the store for :func:`build_pending`,
+    which allocates, and so cannot run here)."""
     slot, A_, HZ, HP, KEY = st[0], st[1], st[6], st[7], st[12]
     fz_mag, fp_mag = _friction(prm, phase)
     z, zd, p, pd = y[0], y[1], y[2], y[3]
@@ -560,12 +601,14 @@ def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
             for pc in range(5):
                 if not (pieces >> pc) & 1:
                     continue
-                # a built mode is looked up here: no call that passes the whole store
                 m = slot[_mode_key(phase, cz_opts[a], cp_opts[b], pc)]
                 if m < 0:
-                    m = _mode(st, prm, law, phase, cz_opts[a], cp_opts[b], pc, h)
-                if m < 0:
-                    return m
+                    pend = st[28][3]
+                    pend[0] = phase
+                    pend[1] = cz_opts[a]
+                    pend[2] = cp_opts[b]
+                    pend[3] = pc
+                    return NEED_MODE
                 if ncz == 1 and ncp == 1 and npieces == 1:
                     return m
                 if first == -3:
@@ -576,19 +619,19 @@ def _select(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray, phase: int,
     return first
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _record(ev: np.ndarray, n: int, t: float, kind: int, y: np.ndarray, work: float,
             before: np.ndarray) -> int:
     if n < ev.shape[0]:
         ev[n, 0] = t
         ev[n, 1] = kind
-        ev[n, 2:6] = y[:4]
+        _copy(ev[n, 2:6], y, 4)
         ev[n, 6] = work
-        ev[n, 7:11] = before[:4]
+        _copy(ev[n, 7:11], before, 4)
     return n + 1
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _kinetic(prm: np.ndarray, y: np.ndarray, phase: int) -> float:
     """model.kinetic_energy over the kernel's parameters: J = (alpha - m_n) r^2."""
     m_x = (prm[MBN] if phase == 1 else prm[MBNT]) - prm[MN]
@@ -596,7 +639,7 @@ def _kinetic(prm: np.ndarray, y: np.ndarray, phase: int) -> float:
     return 0.5 * ((prm[ALPHA] - prm[MN]) * pd * pd + m_x * zd * zd + prm[MN] * (zd - pd) ** 2)
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _handle(NG: np.ndarray, KIND: np.ndarray, KEY: np.ndarray, prm: np.ndarray, m: int,
             hits: np.ndarray, y: np.ndarray, phase: int, t: float, ev: np.ndarray, n_ev: int,
             work: float, led: np.ndarray, has: np.ndarray, before: np.ndarray
@@ -611,7 +654,7 @@ def _handle(NG: np.ndarray, KIND: np.ndarray, KEY: np.ndarray, prm: np.ndarray, 
             has[KIND[m, i]] = True
     cp = KEY[m, 2]
     hop = 0
-    before[:] = y
+    _copy(before, y, NY)
     if has[G_CONTACT]:
         y[Z] = prm[L0]
         zd = y[ZD]
@@ -662,7 +705,7 @@ def _handle(NG: np.ndarray, KIND: np.ndarray, KEY: np.ndarray, prm: np.ndarray, 
     return phase, n_ev, hop
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _eval3(c: np.ndarray, t: float, deriv: bool) -> tuple[float, float]:
     """The polynomial (or its derivative) at t, and the slope of that."""
     f = 0.0
@@ -675,7 +718,7 @@ def _eval3(c: np.ndarray, t: float, deriv: bool) -> tuple[float, float]:
     return (df, d2) if deriv else (f, df)
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def _root(c: np.ndarray, deriv: bool, s0: float, hi: float) -> float:
     """The zero on (0, hi] of the polynomial (or of its derivative), the sign at 0 taken as
     s0, to 1e-15 s, from the side past it: Newton's method kept inside the bracket, with
@@ -717,7 +760,7 @@ def _root(c: np.ndarray, deriv: bool, s0: float, hi: float) -> float:
     return hi
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, **LEAN)
 def _pair(V: np.ndarray, u: np.ndarray, v: np.ndarray, t: float, pw: np.ndarray) -> float:
     """The integral over [0, t] of (u . y)(v . y) for y(s) = sum_k s^k V[k], in O(order^2)
     (``pw``: three rows of scratch, 2 x MAX_ORDER wide)."""
@@ -748,7 +791,7 @@ def _pair(V: np.ndarray, u: np.ndarray, v: np.ndarray, t: float, pw: np.ndarray)
     return acc
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, **LEAN)
 def _quad(y: np.ndarray, Q: np.ndarray) -> float:
     acc = 0.0
     for i in range(NY):
@@ -759,7 +802,7 @@ def _quad(y: np.ndarray, Q: np.ndarray) -> float:
     return acc
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, **LEAN)
 def _guard_series(GS: np.ndarray, y: np.ndarray, order: int, n_g: int, cT: np.ndarray,
                   s0: np.ndarray) -> None:
     """Into cT[i, k] the k-th Taylor coefficient of guard i from y (GS @ y, one row per guard
@@ -775,25 +818,83 @@ def _guard_series(GS: np.ndarray, y: np.ndarray, order: int, n_g: int, cT: np.nd
                             2.0 * cT[i, 2] if order > 2 else 0.0)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, **LEAN)
+def _transition(S: np.ndarray, order: int, step: float, keys: np.ndarray, mats: np.ndarray,
+                nxt: np.ndarray) -> int:
+    """Which of the mode's two kept matrices (``mats[j]``) is exp(A step) from its series
+    (Horner over the matrices): one kept for the last step lengths asked for, or made in the
+    place of the older. The same length gives the same matrix whether it was kept or made
+    anew."""
+    for j in range(2):
+        if keys[j] == step:
+            return j
+    j = nxt[0]
+    nxt[0] = 1 - j
+    M = mats[j]
+    top = (order - 1) * NY
+    for q in range(NY):
+        for c in range(NY):
+            M[q, c] = S[top + q, c]
+    for kk in range(order - 2, -1, -1):
+        for q in range(NY):
+            for c in range(NY):
+                M[q, c] = M[q, c] * step + S[kk * NY + q, c]
+    keys[j] = step
+    return j
+
+
+@njit(cache=True, fastmath=FAST, **LEAN)
+def _short_step(y: np.ndarray, step: float, S: np.ndarray, GS: np.ndarray, n_g: int,
+                order: int, s0: np.ndarray, cT: np.ndarray, keys: np.ndarray,
+                mats: np.ndarray, nxt: np.ndarray, y_new: np.ndarray) -> bool:
+    """The state ``step`` (shorter than the grid step) ahead into ``y_new``, and whether no
+    guard can have reached zero on the way: each keeps its side at the end, is not at zero
+    there, and did not start towards zero to end moving away (the grid jump's test). Leaves
+    the first three terms of each guard's series in ``cT`` and their start sides in ``s0``."""
+    _guard_series(GS, y, min(order, 3), n_g, cT, s0)
+    _mv_into(mats[_transition(S, order, step, keys, mats, nxt)], y, NY, y_new)
+    for i in range(n_g):
+        if s0[i] == 0.0:
+            continue
+        g = 0.0
+        d = 0.0
+        for q in range(NY):
+            g += GS[i, q] * y_new[q]
+            if order > 1:
+                d += GS[n_g + i, q] * y_new[q]
+        d0 = cT[i, 1] if order > 1 else 0.0
+        if (s0[i] * g <= 0.0 or abs(g) <= NEAR_ZERO
+                or (s0[i] * d0 < 0.0 and s0[i] * d > 0.0)):
+            return False
+    return True
+
+
+@njit(cache=True, fastmath=FAST, **LEAN)
 def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
              GP: np.ndarray, GAP: np.ndarray, C: np.ndarray, CD: np.ndarray, S: np.ndarray,
              GS: np.ndarray, n_g: int, order: int, tau: np.ndarray, r: float, dvec: np.ndarray,
              c_damp: float, damping: bool, ledger: bool, cT: np.ndarray, vec: np.ndarray,
-             VS: np.ndarray, pw: np.ndarray, flags: np.ndarray):
+             VS: np.ndarray, pw: np.ndarray, flags: np.ndarray, dt_keys: np.ndarray,
+             dt_mats: np.ndarray, dt_next: np.ndarray):
     """Advance from ``y0`` at ``t0`` towards ``t_end`` in one mode: jump over grid steps in
     which no guard comes near zero, then locate the first crossing on the series. The
-    buffers are the store's scratch (:func:`new_store`); the y and hits returned are views
-    of it, valid until the next call.
+    buffers are the store's scratch (:func:`new_store`).
 
-    Returns (event, t, y, motor_work, damping_loss, hits): ``event`` is False when ``t_end``
-    was reached; otherwise ``hits`` flags the guards that reached zero at ``t``. The damping
+    Returns (event, t, motor_work, damping_loss); the state reached is in the store's
+    ``vec[W_YNEW]``. ``event`` is False when ``t_end`` was reached; otherwise ``flags[0]``
+    flags the guards that reached zero at ``t``. The damping
     loss is integrated only with ``damping`` (the batch leaves it out), the motor work only with
     ``ledger`` (a replay or a search that needs only states and events leaves it out; the
-    states are the same either way)."""
+    states are the same either way).
+
+    A step shorter than the grid step (a replay's sample period, the rest of a run up to its
+    end) is first taken whole with the mode's transition matrix for its length
+    (:func:`_transition`) and its guards checked at both ends as on the grid: only where one
+    may reach zero are its series and roots computed. ``dt_keys``, ``dt_mats`` and
+    ``dt_next`` are the mode's kept transitions."""
     y = vec[W_YA, :NY]
     other = vec[W_YB, :NY]  # the grid jump's product goes here, then the two swap
-    y[:] = y0
+    _copy(y, y0, NY)
     t = t0
     work = 0.0
     damp = 0.0
@@ -807,12 +908,13 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
     while True:
         remaining = t_end - t
         if remaining <= 1e-15:
-            return False, t_end, y, work, damp, hits
+            _copy(y_new, y, NY)
+            return False, t_end, work, damp
         m = min(int(remaining / h * (1.0 + 1e-12)), N_STEPS)
-        # a jump over grid steps needs only each guard's start side and rate; the whole
-        # series only where a crossing is located (each coefficient is the same either way)
-        _guard_series(GS, y, min(order, 3) if m > 0 else order, n_g, cT, s0)
         if m > 0:
+            # a jump over grid steps needs only each guard's start side and rate; the whole
+            # series only where a crossing is located (each coefficient is the same either way)
+            _guard_series(GS, y, min(order, 3), n_g, cT, s0)
             k = m
             for i in range(n_g):  # guard rates at the previous grid point
                 dprev[i] = cT[i, 1] if order > 1 else 0.0
@@ -846,6 +948,18 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
             step = h
         else:
             step = remaining
+            if _short_step(y, step, S, GS, n_g, order, s0, cT, dt_keys, dt_mats, dt_next,
+                           y_new):
+                if ledger or damping:
+                    _mv_into(S, y, order * NY, VS.reshape(MAX_ORDER * NY))
+                    if ledger:
+                        work += _pair(VS[:order], tau, e_pd, step, pw) / r
+                    if damping:
+                        damp += c_damp * _pair(VS[:order], dvec, dvec, step, pw)
+                _copy(y, y_new, NY)
+                t += step
+                continue
+            _guard_series(GS, y, order, n_g, cT, s0)  # a guard may reach zero: its roots
         t_first = np.inf
         for i in range(n_g):
             roots[i] = np.inf
@@ -876,15 +990,15 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
             for q in range(NY):
                 y_new[q] = y_new[q] * t_piece + V[kk, q]
         if t_first == np.inf:
-            y[:] = y_new
+            _copy(y, y_new, NY)
             t += step
             continue
         for i in range(n_g):
             hits[i] = roots[i] <= t_first + 1e-12
-        return True, t + t_first, y_new, work, damp, hits
+        return True, t + t_first, work, damp
 
 
-@njit(cache=True)
+@njit(cache=True, **LEAN)
 def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
         y: np.ndarray, t: float, phase: int, m: int, t_end: float, h: float, ev: np.ndarray,
         led: np.ndarray, stance_work: float, damping: bool, stop_when_full: bool,
@@ -897,6 +1011,8 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
     again to go on); without, events past its end are counted, not kept (status 4 at the end).
     With ``stop_hops`` > 0 it returns at the touchdown that makes that many in this call.
     Without ``ledger`` the motor work is not integrated (zero in the ledger and the events).
+    Status S_BUILD: a mode is to be built first (:func:`build_pending`); the state is where
+    the run got to, and a call from there (mode -1) goes on.
     """
     prm_eta = prm[ETA]
     n_ev = 0
@@ -905,16 +1021,21 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
     if m < 0:
         m = select(st, prm, law, pv, phase, y, h)
     while True:
+        if m == NEED_MODE:
+            return S_BUILD, t, phase, -1, n_ev, hops, stance_work
         if m < 0:
             return (3 if m == -1 else 2), t, phase, m, n_ev, hops, stance_work
         if stop_when_full and n_ev > ev.shape[0] - 16:
             return 4, t, phase, m, n_ev, hops, stance_work
         n = st[3][m]
         order = st[11][m]
-        event, t_new, y_new, work, damp, hits = _advance(
+        event, t_new, work, damp = _advance(
             y, t, t_end, h, st[9][m], st[14][m], st[15][m], st[10][m], st[18][m], st[16][m],
             st[17][m], n, order, st[5][m], prm[R], st[19][m], prm[CC], damping, ledger,
-            st[22], st[23], st[24], st[25], st[26])
+            st[22], st[23], st[24], st[25], st[26], st[28][0][m], st[28][1][m],
+            st[28][2][m:m + 1])
+        y_new = st[23][W_YNEW, :NY]
+        hits = st[26][0, :n]
         fr = st[20][m]
         led[L_MOTOR] += work
         led[L_SCREW] += (1.0 - prm_eta) * work
@@ -923,7 +1044,7 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
         if phase == 1:
             stance_work += work
         dt = t_new - t
-        y[:] = y_new
+        _copy(y, y_new, NY)
         t = t_new
         if not event:
             status = 4 if n_ev > ev.shape[0] else 0
@@ -935,31 +1056,36 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
                                    stance_work, led, st[26][1, :9], st[23][W_BEFORE, :NY])
         hops += hop
         m = select(st, prm, law, pv, phase, y, h)
-        if stop_hops > 0 and hops >= stop_hops:
+        if stop_hops > 0 and hops >= stop_hops and m != NEED_MODE:
             status = 4 if n_ev > ev.shape[0] else 0
             return status, t, phase, m, min(n_ev, ev.shape[0]), hops, stance_work
 
 
-@njit(cache=True)
-def run_pieces(st, pv: np.ndarray, prm: np.ndarray, law: np.ndarray, y0: np.ndarray,
-               phase0: int, t0: float, inputs: np.ndarray, ends: np.ndarray, reselect: bool,
-               h: float, ev: np.ndarray, samples: np.ndarray, stop_hops: int,
-               ledger: bool) -> tuple[int, int, np.ndarray, int, float, int]:
-    """One run of the batch on the store ``st`` of its (prm, law), from y0 (augmented, 6) in
-    phase0 at t0 through pieces k = 0, 1, ...: the held input ``inputs[k]`` up to the time
-    ``ends[k]`` (ascending; a piece ending at or before the run's time is empty). At the end of
-    each piece ``samples[k]`` gets z, zdot, p, pdot, the phase and the applied torque. With
-    ``reselect`` the mode is selected anew at every piece, as a new held input asks
-    (:meth:`hopper_sim.hybrid.HybridSimulator.set_input`). With ``stop_hops`` > 0 the run
-    ends at that touchdown; the pieces after it sample the state there.
+@njit(cache=True, **LEAN)
+def run_pieces(st, pv: np.ndarray, prm: np.ndarray, law: np.ndarray, y: np.ndarray,
+               inputs: np.ndarray, ends: np.ndarray, reselect: bool, h: float, ev: np.ndarray,
+               samples: np.ndarray, stop_hops: int, ledger: bool, led: np.ndarray,
+               ri: np.ndarray, rf: np.ndarray) -> int:
+    """One run of the batch on the store ``st`` of its (prm, law), from y (augmented, 6; it
+    ends as the final state) through pieces k = 0, 1, ...: the held input ``inputs[k]`` up to
+    the time ``ends[k]`` (ascending; a piece ending at or before the run's time is empty). At
+    the end of each piece ``samples[k]`` gets z, zdot, p, pdot, the phase and the applied
+    torque. With ``reselect`` the mode is selected anew at every piece, as a new held input
+    asks (:meth:`hopper_sim.hybrid.HybridSimulator.set_input`). With ``stop_hops`` > 0 the
+    run ends at that touchdown; the pieces after it sample the state there. ``led`` is the
+    ledger.
 
-    Returns (status, n_events, y_end, phase_end, stance_motor_work, hops); events past the
-    end of ``ev`` are counted, not kept (status 4)."""
-    y = y0.copy()
-    led = np.zeros(len(LEDGER_NAMES))
+    Where it is, in and out: ``ri`` = (next piece, phase, mode, events, hops, status so far),
+    ``rf`` = (t, stance motor work); start with (0, phase0, -1, 0, 0, 0) and (t0, 0). Returns
+    the status: S_BUILD means a mode is to be built (:func:`build_pending`) and the call made
+    again to go on; otherwise the run is over, events past the end of ``ev`` counted, not
+    kept (status 4)."""
     cap = ev.shape[0]
-    t, phase, m, n_total, hops, work, status = t0, phase0, -1, 0, 0, 0.0, 0
-    for k in range(inputs.shape[0]):
+    k0, phase, m, n_total, hops, status = ri[0], ri[1], ri[2], ri[3], ri[4], ri[5]
+    t, work = rf[0], rf[1]
+    k = k0
+    out = -1
+    while k < inputs.shape[0]:
         if inputs[k] != y[U] or reselect:
             y[U] = inputs[k]
             m = -1
@@ -974,15 +1100,28 @@ def run_pieces(st, pv: np.ndarray, prm: np.ndarray, law: np.ndarray, y0: np.ndar
                 status = 4
                 n_total = cap + 1
             elif s != 0:
-                return s, min(n_total, cap), y, phase, work, hops
+                out = s
+                break
         if m < 0:
             m = select(st, prm, law, pv, phase, y, h)
             if m < 0:
-                return (3 if m == -1 else 2), min(n_total, cap), y, phase, work, hops
-        samples[k, :4] = y[:4]
+                out = S_BUILD if m == NEED_MODE else (3 if m == -1 else 2)
+                break
+        _copy(samples[k], y, 4)
         samples[k, 4] = phase
         samples[k, 5] = _dot6(st[5][m], y)
-    return status, min(n_total, cap), y, phase, work, hops
+        k += 1
+    if out < 0:
+        out = 4 if n_total > cap else status
+    ri[0] = k
+    ri[1] = phase
+    ri[2] = m
+    ri[3] = n_total
+    ri[4] = hops
+    ri[5] = status
+    rf[0] = t
+    rf[1] = work
+    return out
 
 
 @njit(cache=True, parallel=True)
@@ -999,13 +1138,29 @@ def run_batch(stores, slots: np.ndarray, prms: np.ndarray, laws: np.ndarray, sta
     for g in prange(prms.shape[0]):
         st = stores[slots[g]]
         pv = pieces(prms[g], laws[g])
+        led = np.zeros(len(LEDGER_NAMES))
+        ri = np.zeros(6, np.int64)
+        rf = np.zeros(2)
         for i in range(starts[g], starts[g + 1]):
-            s, n, y, ph, w, hp = run_pieces(st, pv, prms[g], laws[g], y0s[i], phases[i], t0s[i],
-                                            inputs[i], ends[i], reselect, h, ev[i], samples[i],
-                                            stop_hops, ledger)
+            y_end[i] = y0s[i]
+            led[:] = 0.0
+            ri[:] = 0
+            ri[1] = phases[i]
+            ri[2] = -1
+            rf[0] = t0s[i]
+            rf[1] = 0.0
+            while True:
+                s = run_pieces(st, pv, prms[g], laws[g], y_end[i], inputs[i], ends[i],
+                               reselect, h, ev[i], samples[i], stop_hops, ledger, led, ri, rf)
+                if s != S_BUILD:
+                    break
+                s = build_pending(st, prms[g], laws[g], h)
+                if s < 0:
+                    s = -s
+                    break
             status[i] = s
-            n_ev[i] = n
-            y_end[i] = y
+            n_ev[i] = min(ri[3], ev.shape[1])
+            ph, w, hp = ri[1], rf[1], ri[4]
             phase_end[i] = ph
             work[i] = w
             hops[i] = hp

@@ -69,7 +69,7 @@ def use_cores(n: int | None) -> None:
         numba.set_num_threads(max(1, min(n, most)))
 
 
-FREE_STORES = 256  # emptied stores kept for reuse (about 1.7 MB touched each)
+FREE_LISTS = 8  # emptied caches' lists of stores kept for reuse (a store: about 1.7 MB touched)
 _free: list = []
 
 
@@ -78,14 +78,16 @@ class ModeCache:
     search that runs the same robots and laws again (a sweep's cycle search, its return-time
     search) then builds no mode twice. One store per (robot and law, part) slot.
 
-    :meth:`release` empties the stores and keeps them for the next cache: a store is about
-    10 MB of address space, of which the modes built touch a few MB, and allocating them anew
-    for every chunk of a long sweep let the C heap grow (the freed blocks were not given back
-    to the system)."""
+    :meth:`release` empties the stores and hands them, in their typed list, to the next cache
+    made: a store is about 10 MB of address space, of which the modes built touch a few MB.
+    Allocating them anew for every chunk of a long sweep let the C heap grow (the freed blocks
+    were not given back to the system), and a new typed list costs numba's typing of the
+    store's tuple on every store appended (about 0.3 ms each: most of a short replay)."""
 
     def __init__(self) -> None:
         self._slots: dict[tuple[bytes, int], int] = {}
-        self.stores = List()  # the engine's typed list, grown as slots are added
+        # the engine's typed list; entries past the slots in use are emptied stores to reuse
+        self.stores = _free.pop() if _free else List()
 
     def __len__(self) -> int:
         return len(self._slots)
@@ -97,18 +99,20 @@ class ModeCache:
             i = self._slots.get(k)
             if i is None:
                 i = self._slots[k] = len(self._slots)
-                self.stores.append(_free.pop() if _free else kb.new_store(False))
+                if i == len(self.stores):
+                    self.stores.append(kb.new_store(False))
             out[j] = i
         return out
 
     def release(self) -> None:
         """Empty the stores and keep them for reuse; the cache is empty afterwards."""
-        for st in self.stores:
-            if len(_free) < FREE_STORES:
-                st[0][:] = -1  # no mode is built
-                st[13][0] = 0  # none counted
-                _free.append(st)
+        for i in range(len(self._slots)):
+            st = self.stores[i]
+            st[0][:] = -1  # no mode is built
+            st[13][0] = 0  # none counted
         self._slots.clear()
+        if len(_free) < FREE_LISTS:
+            _free.append(self.stores)
         self.stores = List()
 
 

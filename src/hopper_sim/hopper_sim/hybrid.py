@@ -219,8 +219,8 @@ class HybridSimulator:
 
     def _mode(self) -> int:
         if self._m < 0:
-            self._m = self._check(eng.select(self._store, self._prm, self._law, self._pv,
-                                             int(self.phase), self.y, self.max_step))
+            self._m = self._check(eng.select_built(self._store, self._prm, self._law, self._pv,
+                                                   int(self.phase), self.y, self.max_step))
         return self._m
 
     def _check(self, m: int, status: int = 0) -> int:
@@ -247,6 +247,10 @@ class HybridSimulator:
             for row in self._ev[:n_ev].tolist():
                 new_events.append(Event(row[0], eng.EVENT_NAMES[int(row[1])], State(*row[7:11]),
                                         State(*row[2:6]), row[6]))
+            if status == eng.S_BUILD:  # a mode to build first (the engine's lean part cannot)
+                if eng.build_pending(self._store, self._prm, self._law, self.max_step) < 0:
+                    self._check(-2)
+                continue
             self._check(m, status)
             if status == 0:
                 break

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
+from scipy.sparse import csc_matrix
 
 from hopper_ident.replay import (
     Recording,
@@ -239,13 +239,15 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
     theta0[:ng] = np.maximum(theta0[:ng], np.array(lo[:ng]) + START_INSIDE * scale[:ng])
     rows = [2 * (b - a) for a, b in segs]
     offsets = np.concatenate([[0], np.cumsum(rows)])
-    sparsity = lil_matrix((int(offsets[-1]), len(theta0)), dtype=int)
-    sparsity[:, :ng] = 1
+    # every residual depends on the shared parameters and on its own hop's initial state: the
+    # pattern is small enough to write densely, then given in the form the solver takes (a
+    # lil_matrix took longer to fill than a replay, and the solver converted it on every call)
+    pattern = np.zeros((int(offsets[-1]), len(theta0)), dtype=np.int8)
+    pattern[:, :ng] = 1
     for j in range(len(segs)):
-        sparsity[offsets[j]:offsets[j + 1], ng + 4 * j:ng + 4 * j + 4] = 1
-    # in the form the solver takes, once (from lil it converted both on every call)
-    sparsity = sparsity.tocsc()
-    state_sparsity = sparsity[:, ng:]
+        pattern[offsets[j]:offsets[j + 1], ng + 4 * j:ng + 4 * j + 4] = 1
+    sparsity = csc_matrix(pattern)
+    state_sparsity = csc_matrix(pattern[:, ng:])
     procs = workers if workers is not None else min(os.cpu_count() or 1, 4)
     if not stepwise:
         use_cores(workers)

@@ -69,7 +69,8 @@ def use_cores(n: int | None) -> None:
         numba.set_num_threads(max(1, min(n, most)))
 
 
-FREE_LISTS = 8  # emptied caches' lists of stores kept for reuse (a store: about 1.7 MB touched)
+FREE_STORES = 256  # emptied stores kept for reuse, in their caches' lists (each: about 1.7 MB
+#                   touched); a list that would take the count past it is let go
 _free: list = []
 
 
@@ -111,7 +112,7 @@ class ModeCache:
             st[0][:] = -1  # no mode is built
             st[13][0] = 0  # none counted
         self._slots.clear()
-        if len(_free) < FREE_LISTS:
+        if sum(len(kept) for kept in _free) + len(self.stores) <= FREE_STORES:
             _free.append(self.stores)
         self.stores = List()
 

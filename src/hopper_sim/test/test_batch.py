@@ -110,6 +110,35 @@ def test_per_hop_motor_energy_is_the_work_between_touchdown_and_liftoff():
             assert r.stance_duration == pytest.approx(lo[i, 0] - td[i, 0], abs=1e-9)
 
 
+def test_a_released_cache_hands_its_emptied_stores_to_the_next_and_keeps_no_more_than_its_cap(
+        monkeypatch):
+    from hopper_sim import batch
+
+    prm = HopperParams()
+    other = prm.replace(k=prm.k * 1.3, F_p=prm.F_p * 2.0)  # the same mode keys, other modes
+    law = TorqueLaw.paper(prm, 1.2, 80.0, 10.0, p_ref=prm.p_min)
+    x0 = [State(0.7, 0.0, prm.p_min, 0.0)] * 2
+    monkeypatch.setattr(batch, "_free", [])  # no list released by an earlier test
+    # on a cache of its own that is never released: its stores go to no later cache
+    expected = simulate_batch([other] * 2, [law] * 2, x0, 3.0, modes=batch.ModeCache())
+    first = batch.ModeCache()  # fresh stores, filled with the first robot's modes
+    simulate_batch([prm, prm], [law, law], x0, 3.0, modes=first)
+    stores = first.stores
+    first.release()
+    second = batch.ModeCache()
+    assert second.stores is stores and len(stores) >= 1  # reused, not allocated anew
+    again = simulate_batch([other] * 2, [law] * 2, x0, 3.0, modes=second)
+    for a, b in zip(expected.events, again.events):  # no mode of the first robot was left
+        assert np.array_equal(a, b)
+    second.release()
+    batch._free.clear()
+    monkeypatch.setattr(batch, "FREE_STORES", len(stores) - 1)
+    third = batch.ModeCache()
+    third.stores = stores
+    third.release()
+    assert batch._free == []  # past the cap: let go
+
+
 def test_modes_kept_between_calls_and_a_stop_at_a_touchdown_change_nothing_else():
     from hopper_sim.batch import ModeCache
 

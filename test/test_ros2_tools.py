@@ -88,6 +88,18 @@ class Tools:
         out = self("param", "get", node, name).stdout.strip()
         return out.split(" is: ", 1)[1] if " is: " in out else out
 
+    def wait_output(self, *args: str, has: set[str], timeout: float = 60.0) -> str:
+        """The output of ``ros2 ARGS`` once every line of ``has`` is among its lines (or the
+        timeout has passed): a node the CLI lists may not have had its endpoints discovered
+        yet, so what it publishes and takes shows a little later."""
+        end = time.monotonic() + timeout
+        while True:
+            out = self(*args, check=False).stdout
+            lines = {ln.strip() for ln in out.splitlines()}
+            if has <= lines or time.monotonic() >= end:
+                return out
+            time.sleep(0.5)
+
     def wait_nodes(self, names: set[str], timeout: float = 60.0) -> set[str]:
         end = time.monotonic() + timeout
         seen: set[str] = set()
@@ -127,12 +139,13 @@ def test_ros2_run_every_node_then_topics_params_and_services(graph, tools, tmp_p
     }
     seen = tools.wait_nodes({f"/{n}" for n in runs})
     assert {f"/{n}" for n in runs} <= seen, seen
-    topics = tools("topic", "list", "-t").stdout
-    for topic, kind in [("/hopper/sensors", "hopper_msgs/msg/LegSensors"),
-                        ("/hopper/torque_command", "hopper_msgs/msg/TorqueCommand"),
-                        ("/hopper/state", "hopper_msgs/msg/HopperState"),
-                        ("/hopper/markers", "visualization_msgs/msg/MarkerArray")]:
-        assert f"{topic} [{kind}]" in topics, topics
+    wanted = {f"{topic} [{kind}]" for topic, kind in [
+        ("/hopper/sensors", "hopper_msgs/msg/LegSensors"),
+        ("/hopper/torque_command", "hopper_msgs/msg/TorqueCommand"),
+        ("/hopper/state", "hopper_msgs/msg/HopperState"),
+        ("/hopper/markers", "visualization_msgs/msg/MarkerArray")]}
+    topics = tools.wait_output("topic", "list", "-t", has=wanted)
+    assert wanted <= set(topics.splitlines()), topics
     # `ros2 topic hz` sees the sensor stream (it runs until stopped, as Ctrl-C stops it; the
     # rate it prints is the wall-clock rate at which it kept up, so only its presence is checked)
     hz_proc = tools.start("topic", "hz", "/hopper/sensors", "--window", "1000")
@@ -256,8 +269,9 @@ def test_ros2_launch_composed(graph, tools):
     names = {"/plant", "/estimator", "/controller"}
     assert names <= tools.wait_nodes(names), tools.log(launch)
     assert tools.param("/plant", "seed") == "4"
-    info = tools("node", "info", "/estimator").stdout
-    assert "/hopper/sensors: hopper_msgs/msg/LegSensors" in info, info
+    takes = "/hopper/sensors: hopper_msgs/msg/LegSensors"
+    info = tools.wait_output("node", "info", "/estimator", has={takes})
+    assert takes in info, info
     assert tools.stop(launch) == 0, tools.log(launch)[-3000:]
     assert "graph" in tools.log(launch)  # one process: ros2 run hopper_bringup graph
 

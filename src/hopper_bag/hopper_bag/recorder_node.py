@@ -15,7 +15,16 @@ from hopper_bag.drain import behind
 from hopper_bag.msgdef import msg_class
 from hopper_bag.writer import BagWriter, qos_dict
 from hopper_msgs.msg import LegSensors
-from hopper_runtime.node import declare, declare_lease, fail, spin, take_one, watch_qos
+from hopper_runtime.node import (
+    RECORDER_READY,
+    RECORDER_READY_QOS,
+    declare,
+    declare_lease,
+    fail,
+    spin,
+    take_one,
+    watch_qos,
+)
 
 DEFAULT_TOPICS = [
     ("/hopper/sensors", "hopper_msgs/msg/LegSensors"),
@@ -86,12 +95,22 @@ class Recorder(Node):
         # writers in this process (composed nodes), by topic; set by hopper_runtime.loop: they
         # hand their bytes over in the process and stop with the recorder, so are not waited for
         self.local_writers: dict[str, int] = {}
+        # and, once, latched, for a hardware driver that arms only when the bag will hold the
+        # run from its first command (its disarmed samples come before: the report above,
+        # which waits for no sample yet, does not fit it)
+        self.pub_ready = self.create_publisher(Time, RECORDER_READY, RECORDER_READY_QOS)
+        self.told_ready = False
         self.create_timer(0.05, self.say_ready)
         self.get_logger().info(f"recording {len(topics)} topics into {out}")
 
     def say_ready(self) -> None:
-        if self.sensor_count == 0 and all(s.get_publisher_count() for _, s in self.chain):
+        reads_all = all(s.get_publisher_count() for _, s in self.chain)
+        if self.sensor_count == 0 and reads_all:
             self.pub_progress.publish(Time())
+        if reads_all and not self.told_ready:
+            self.told_ready = True
+            ns = time.time_ns()
+            self.pub_ready.publish(Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000))
 
     def on_exit(self) -> None:
         """Take what is still on its way (:meth:`drain`), then finish the bag: summary,

@@ -110,6 +110,8 @@ def node_specs(params_file: str | Path, controller: str, seed: int,
             overrides["rt_priority"] = rt
         if exe == "driver":
             overrides["arm_on_start"] = bool(arm)
+            if record:  # the bag holds the run from the controller's first command
+                overrides["wait_for_recorder"] = True
             if port:
                 overrides["port"] = str(port)
             overrides.update(hardware or {})  # the CAN transport's parameters
@@ -264,6 +266,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+ARM_WAIT = 30.0  # s a hardware run with --arm waits for the driver to arm before its clock runs
 LATE_MATCH = 5.0  # s the launcher waits at the end for a summary writer it has not matched
 
 
@@ -294,6 +297,8 @@ class _Listener:
         self.finished = False
         self.last_hop_at = 0.0  # monotonic time of the newest hop summary
         self.driver_state = None
+        self.armed_at: float | None = None  # monotonic time of the driver's first arming
+        self.told_unarmed = False
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 10)
 
     def on_hop(self, m) -> None:
@@ -307,6 +312,9 @@ class _Listener:
             if st.name == "hopper/driver":  # hardware: time is the wall clock
                 vals = {kv.key: kv.value for kv in st.values}
                 self.driver_state = vals.get("state", "?")
+                since = vals.get("armed_for", "")
+                if since and self.armed_at is None:  # the driver's own count, not this report's
+                    self.armed_at = time.monotonic() - float(since)  # arrival (it may be late)
             if st.name == "hopper/plant":
                 vals = {kv.key: kv.value for kv in st.values}
                 self.now = float(vals.get("sim_time", self.now))
@@ -318,7 +326,7 @@ class _Listener:
         while not self.finished and self.now < args.duration:
             self.rclpy.spin_once(self.node, timeout_sec=0.05)
             if args.plant == "hardware":
-                self.now = time.monotonic() - start
+                self.now = self._hardware_time(args, start)
             for name, p in procs.items():
                 if p.poll() is not None:
                     return name
@@ -352,6 +360,24 @@ class _Listener:
         print(f"hopper run: {self.now:.2f} s {kind} in {time.monotonic() - start:.1f} s wall",
               flush=True)
         return None
+
+    def _hardware_time(self, args, start: float) -> float:
+        """The run's time on the hardware: with --arm from the driver's first report that it
+        is armed (a driver waits for the recorder with --record, and connecting may take
+        seconds on a busy machine: the duration is of armed running), and from the start
+        where it does not arm within ARM_WAIT (said once); without --arm from the start."""
+        now = time.monotonic()
+        if self.armed_at is not None:
+            return now - self.armed_at
+        if not args.arm:
+            return now - start
+        if now - start <= ARM_WAIT:
+            return 0.0
+        if not self.told_unarmed:
+            self.told_unarmed = True
+            print(f"hopper run: the driver is not armed after {ARM_WAIT:.0f} s "
+                  f"({self.driver_state}); the duration runs from now", file=sys.stderr)
+        return now - start - ARM_WAIT
 
     def close(self) -> None:
         self.node.destroy_node()
@@ -417,7 +443,8 @@ def add_subcommands(sub) -> None:
                    help="hardware: arm the motor once the controller's first command arrives")
     r.add_argument("--controller", choices=["paper", "raibert", "height"], default="paper")
     r.add_argument("--duration", type=float, default=10.0,
-                   help="seconds: simulated (sim) or of wall clock (hardware)")
+                   help="seconds: simulated (sim) or of wall clock (hardware; with --arm "
+                   "from the driver's arming, which waits for the recorder with --record)")
     r.add_argument("--params", help="one YAML for all nodes (default: embedded)")
     r.add_argument("--seed", type=int, default=1, help="sensor noise seed")
     r.add_argument("--record", metavar="DIR", help="record a rosbag2 (MCAP) bag into DIR (new)")

@@ -39,6 +39,7 @@ class DriverConfig:
     p_offset: float = 0.0            # m, p at zero turns of axis 0 (homing)
     status_period: float = 0.1       # s, how often the device's state and errors are read
     arm_on_start: bool = False       # arm once the first valid command arrives
+    wait_for_recorder: bool = False  # arm_on_start only once a recorder reads the chain
     backoff_max: float = 2.0         # s, longest wait between reconnection attempts
 
     RANGES = {"control_rate": (10.0, 2000.0), "command_timeout": (0.001, 1.0),
@@ -94,6 +95,12 @@ class LegDriver:
         self.zero_sent = True
         self.next_status = 0.0
         self.next_arm_try = 0.0
+        self.first_armed: float | None = None  # monotonic time of the first arming
+        # with wait_for_recorder, arm_on_start waits until a recorder says it reads every
+        # stream of the chain (recorder_ready): a recorded run's bag then starts before the
+        # leg hops, with the controller's commands in it from the first
+        self.recorder_ready = not c.wait_for_recorder
+        self.told_waiting = False
         self.notices: list[tuple[str, str]] = []  # (level, text) for the node's logger
         self.sent: list[tuple[int, float]] = []  # (wall ns, Nm) of each torque written
         self.read_ns = 0  # wall ns of the last sample's encoder reading
@@ -240,7 +247,12 @@ class LegDriver:
         if not self.connected:
             return False
         if (self.config.arm_on_start and not self.armed_once and not self.estopped
-                and now >= self.next_arm_try):
+                and not self.recorder_ready and not self.told_waiting):
+            self.told_waiting = True
+            self._notice("info", "arm_on_start: waiting for the recorder to read the sensor, "
+                                 "state and command streams")
+        if (self.config.arm_on_start and not self.armed_once and not self.estopped
+                and self.recorder_ready and now >= self.next_arm_try):
             self.next_arm_try = now + 1.0
             try:
                 self.arm("arm_on_start", now)
@@ -283,6 +295,8 @@ class LegDriver:
         if not self.sole_writer:
             raise oa.ProtocolError(f"not armed while {self.writers_text}")
         cleared = self.device.arm()
+        if not self.armed_once:
+            self.first_armed = now
         self.armed, self.estopped, self.armed_once = True, False, True
         self.device_errors = {}
         self.last_cmd = now
@@ -314,9 +328,13 @@ class LegDriver:
             return "estop"
         return "armed" if self.armed else "disarmed"
 
-    def report(self) -> dict[str, str]:
+    def report(self, now: float) -> dict[str, str]:
+        """The driver's state and counts for /diagnostics; ``armed_for`` is the time [s] since
+        the first arming at ``now`` (empty before it)."""
         link = getattr(self.device, "counts", {})
-        return {"state": self.state_name(), "device_errors": describe(self.device_errors),
+        since = "" if self.first_armed is None else f"{now - self.first_armed:.3f}"
+        return {"state": self.state_name(), "armed_for": since,
+                "device_errors": describe(self.device_errors),
                 "last_error": self.last_error,
                 **{k: str(v) for k, v in {**self.counts, **self.guard.counts, **link}.items()}}
 

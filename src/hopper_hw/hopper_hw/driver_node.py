@@ -8,6 +8,7 @@ import math
 import time
 from dataclasses import fields
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -20,7 +21,15 @@ from hopper_hw.driver_core import DriverConfig, LegDriver
 from hopper_hw.motor import LinkError, open_controller
 from hopper_msgs.msg import AppliedTorque, LegSensors, PlantInfo, TorqueCommand
 from hopper_runtime import codecs as rc
-from hopper_runtime.node import STREAM_QOS, declare, fail, log_at, spin
+from hopper_runtime.node import (
+    RECORDER_READY,
+    RECORDER_READY_QOS,
+    STREAM_QOS,
+    declare,
+    fail,
+    log_at,
+    spin,
+)
 from hopper_sim.command_gate import CommandGate
 from hopper_sim.node_params import declare_model
 from hopper_sim.params import ParameterError
@@ -83,6 +92,9 @@ class Driver(Node):
         else:
             self.create_timer(1.0 / self.core.config.control_rate, self.tick)
         self.create_timer(1.0, self.publish_diagnostics)
+        if self.core.config.wait_for_recorder:  # arm_on_start once the recorder reads all
+            self.create_subscription(Time, RECORDER_READY, self.on_recorder_ready,
+                                     RECORDER_READY_QOS)
         self.n_writers = -1
         self.create_timer(0.1, self.check_writers)  # and at every command whose count changed
         self.publish_info()
@@ -161,6 +173,12 @@ class Driver(Node):
         self.core.command(msg.torque, (time.time_ns() - stamp) * 1e-9, now)
         self.flush_notices(was)
 
+    def on_recorder_ready(self, _msg: Time) -> None:
+        if not self.core.recorder_ready:
+            self.core.recorder_ready = True
+            self.get_logger().info("the recorder reads every stream of the chain: "
+                                   "arm_on_start may arm")
+
     def flush_notices(self, state_before: str) -> None:
         for ns, tau in self.core.sent:
             self.pub_applied.publish(AppliedTorque(
@@ -208,7 +226,7 @@ class Driver(Node):
     def publish_diagnostics(self) -> None:
         now = time.monotonic()
         self.tick_times = [t for t in self.tick_times if now - t <= 1.0]
-        values = {**self.core.report(), "port": self.port,
+        values = {**self.core.report(now), "port": self.port,
                   "control_rate_hz": str(len(self.tick_times)),
                   **{k: v for k, v in self.gate.stats().items()
                      if k.startswith(("latency", "commands"))}}

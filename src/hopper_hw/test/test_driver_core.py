@@ -152,6 +152,25 @@ def test_estop_latches_until_armed_again_and_the_device_idles():
     assert drv.state_name() == "armed" and drv.command(0.3, 0.001, 2.001)
 
 
+def test_arm_on_start_waits_for_the_recorder_where_told_to():
+    drv, dev, link, clock = make(arm_on_start=True, wait_for_recorder=True)
+    drv.tick(0.0)
+    for k in range(3):  # valid commands, but no recorder reads the chain yet: none is sent
+        assert not drv.command(0.3, 0.001, 0.001 + 0.002 * k)
+    assert drv.state_name() == "disarmed" and torques_sent(link) == []
+    assert dev.axes[0].current_state == oa.AXIS_STATE_IDLE
+    assert sum("waiting for the recorder" in text for _lvl, text in drv.notices) == 1
+    assert drv.report(0.009)["armed_for"] == ""
+    drv.recorder_ready = True  # the node saw the recorder's latched "ready"
+    assert drv.command(0.3, 0.001, 0.01) and drv.state_name() == "armed"
+    assert float(drv.report(2.5)["armed_for"]) == pytest.approx(2.49)  # what the launcher times
+    assert torques_sent(link)[-1] == pytest.approx(0.3)
+    # without the setting, the first valid command arms as before
+    drv2, _dev, _link, _clock = make(arm_on_start=True)
+    drv2.tick(0.0)
+    assert drv2.command(0.3, 0.001, 0.001) and drv2.state_name() == "armed"
+
+
 def test_device_errors_disarm_the_driver_and_are_reported():
     drv, dev, link, clock = make()
     drv.tick(0.0)
@@ -161,7 +180,7 @@ def test_device_errors_disarm_the_driver_and_are_reported():
     drv.last_cmd = 0.5  # (and no host timeout either: isolate the device's reaction)
     drv.tick(0.5)
     assert drv.state_name() == "disarmed" and drv.counts["device_disarmed"] == 1
-    assert drv.report()["device_errors"] == "axis0.error = 0x800 (WATCHDOG_TIMER_EXPIRED)"
+    assert drv.report(0.0)["device_errors"] == "axis0.error = 0x800 (WATCHDOG_TIMER_EXPIRED)"
 
 
 def test_a_reply_lost_mid_stream_is_resynced_not_mistaken():
@@ -331,7 +350,7 @@ def test_on_06_the_driver_uses_its_property_map_one_request_at_a_time():
     assert drv.state_name() == "disarmed"
     assert drv.device_errors["axis0.active_errors"] == 0x8000  # VELOCITY_LIMIT_VIOLATION
     assert drv.device_errors["axis0.disarm_reason"] == 0x8000
-    assert "VELOCITY_LIMIT_VIOLATION" in drv.report()["device_errors"]
+    assert "VELOCITY_LIMIT_VIOLATION" in drv.report(0.0)["device_errors"]
 
 
 def test_on_06_an_uncalibrated_board_is_refused_with_its_procedure_result():

@@ -11,7 +11,7 @@ import signal
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.duration import Duration
-from rclpy.qos import LivelinessPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_runtime.sched import cpu_text, fifo_process, parse_cpus, pin_process
 
@@ -49,6 +49,13 @@ def watch_qos(lease: float = LEASE, depth: int = 10) -> QoSProfile:
 
 
 STREAM_QOS = stream_qos()
+
+# a recorder says here, once (latched), that it reads a writer on every stream of the control
+# chain: a hardware driver told to wait for it arms only then (its samples go out disarmed
+# before, and the controller's first commands would be lost to the bag)
+RECORDER_READY = "/hopper/recorder/ready"
+RECORDER_READY_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def log_at(logger, level: str, text: str) -> None:

@@ -16,6 +16,7 @@
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-can</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -101,14 +101,7 @@ class Tools:
             time.sleep(0.5)
 
     def wait_nodes(self, names: set[str], timeout: float = 60.0) -> set[str]:
-        end = time.monotonic() + timeout
-        seen: set[str] = set()
-        while time.monotonic() < end:
-            seen = set(self("node", "list", check=False).stdout.split())
-            if names <= seen:
-                break
-            time.sleep(0.5)
-        return seen
+        return set(self.wait_output("node", "list", has=names, timeout=timeout).split())
 
 
 @pytest.fixture

@@ -104,6 +104,8 @@ class Recorder(Node):
         self.get_logger().info(f"recording {len(topics)} topics into {out}")
 
     def say_ready(self) -> None:
+        if self.told_ready and self.sensor_count:  # both said: nothing more to ask the graph
+            return
         reads_all = all(s.get_publisher_count() for _, s in self.chain)
         if self.sensor_count == 0 and reads_all:
             self.pub_progress.publish(Time())

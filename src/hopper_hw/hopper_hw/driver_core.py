@@ -246,18 +246,18 @@ class LegDriver:
             return False
         if not self.connected:
             return False
-        if (self.config.arm_on_start and not self.armed_once and not self.estopped
-                and not self.recorder_ready and not self.told_waiting):
-            self.told_waiting = True
-            self._notice("info", "arm_on_start: waiting for the recorder to read the sensor, "
-                                 "state and command streams")
-        if (self.config.arm_on_start and not self.armed_once and not self.estopped
-                and self.recorder_ready and now >= self.next_arm_try):
-            self.next_arm_try = now + 1.0
-            try:
-                self.arm("arm_on_start", now)
-            except (oa.ProtocolError, LinkError) as exc:
-                self._notice("error", f"arm_on_start: not armed: {exc}")
+        if self.config.arm_on_start and not self.armed_once and not self.estopped:
+            if not self.recorder_ready:
+                if not self.told_waiting:
+                    self.told_waiting = True
+                    self._notice("info", "arm_on_start: waiting for the recorder to read the "
+                                         "sensor, state and command streams")
+            elif now >= self.next_arm_try:
+                self.next_arm_try = now + 1.0
+                try:
+                    self.arm("arm_on_start", now)
+                except (oa.ProtocolError, LinkError) as exc:
+                    self._notice("error", f"arm_on_start: not armed: {exc}")
         if not self.armed:
             return False
         tau = self.guard.limit(torque, self.p, self.omega)

@@ -232,7 +232,10 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
     off by up to 15 %."""
     params, a_sim = swap_params
     kind, firmware = transport.split("-")
-    tries = 3
+    # CAN gets one try more: its chain (the board's 1 ms cycles over udp_multicast, all in
+    # Python) keeps about 1.5 of 2 cores busy, and quiet runs have needed two retries
+    # (docs/limitations.md); every try is held to the same bounds
+    tries = 4 if kind == "can" else 3
     for attempt in range(tries):
         # up to two retries (each said in the run's summary; every run's output is kept in its
         # try folder, the first in the failure message): a host that starves the driver for

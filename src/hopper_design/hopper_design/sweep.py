@@ -246,12 +246,12 @@ def _search_windows(params: list[HopperParams], laws: list[TorqueLaw],
     while any(todo.values()):
         sets = [i for i, w in todo.items() if w]
         wins = [(lo, min(hi, lo + window), x) for lo, hi, x in (todo[i][0] for i in sets)]
-        width = max(hi - lo for lo, hi, _ in wins)
-        ends = np.array([[TICKS[min(lo + k, hi)] for k in range(1, width + 1)]
-                         for lo, hi, _ in wins]).reshape(len(sets), width)
+        los = np.array([lo for lo, _, _ in wins], dtype=np.int64)
+        his = np.array([hi for _, hi, _ in wins], dtype=np.int64)
+        width = int(np.max(his - los))
+        ends = TICKS[np.minimum(los[:, None] + np.arange(1, width + 1), his[:, None])]
         fine = sample_batch([params[i] for i in sets], [laws[i] for i in sets],
-                            [State(*x) for _, _, x in wins], ends,
-                            t0=np.array([TICKS[lo] for lo, _, _ in wins]),
+                            [State(*x) for _, _, x in wins], ends, t0=TICKS[los],
                             phases=[Phase.FLIGHT] * len(sets), modes=modes, ledger=False)
         assert fine.samples is not None
         for j, (i, (lo, hi, x)) in enumerate(zip(sets, wins)):

@@ -68,6 +68,7 @@ STUCK, STOP, LOCK = 0, 2, 3
 V_LOCK = 0.01
 ZENO_LIMIT = 200
 N_STEPS = 48          # grid steps per segment table
+FIRST_STEPS = 4       # of them built with the mode; the rest as a run first reaches them
 MAX_G = 12            # guards per mode
 MAX_ORDER = 120       # Taylor terms
 MAX_MODES = 48        # distinct modes one run may use (there are 160)
@@ -111,13 +112,14 @@ def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(cache=True, fastmath=FAST, **LEAN)
 def _mm_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """out = a @ b, in place (out must not overlap a or b)."""
     n, k = a.shape
     m = b.shape[1]
-    out[:] = 0.0
     for i in range(n):
+        for j in range(m):
+            out[i, j] = 0.0
         for l in range(k):
             ail = a[i, l]
             if ail != 0.0:
@@ -200,7 +202,10 @@ def new_store(damping: bool):
     the guards hit and the event kinds, the friction options; last, per mode, the transition
     matrices over the last two step lengths shorter than the grid step (their lengths, NaN
     where none, and which one goes next): a replay's pieces mostly have one length; and the
-    key (phase, cz, cp, piece) of the mode :func:`select` asks to be built."""
+    key (phase, cz, cp, piece) of the mode :func:`select` asks to be built; last, what builds
+    a mode's grid tables beyond their first FIRST_STEPS steps when a run first needs them
+    (:func:`_extend`): per mode the steps built, the one-step energy forms (motor work,
+    damping) and the guards' rates G A, then the extension's scratch matrices."""
     m = MAX_MODES
     vec = np.zeros((W_ROWS, MAX_G))
     vec[W_EPD, PD] = 1.0
@@ -217,7 +222,9 @@ def new_store(damping: bool):
             np.empty((3, 2 * MAX_ORDER)), np.zeros((2, MAX_G), np.bool_),
             np.empty((2, 4), np.int64),
             (np.full((m, 2), np.nan), np.empty((m, 2, NY, NY)), np.zeros(m, np.int64),
-             np.zeros(4, np.int64)))
+             np.zeros(4, np.int64)),
+            (np.zeros(m, np.int64), np.empty((m, NY, NY)), np.empty((m, NY, NY)),
+             np.empty((m, MAX_G, NY)), np.empty((4, NY, NY))))
 
 
 @njit(cache=True)
@@ -356,32 +363,16 @@ def _mode(st, prm: np.ndarray, law: np.ndarray, phase: int, cz: int, cp: int,
     W0 = _form(S, order, tau, _unit(PD), h) / prm[R]
     damping = OPT[0] == 1
     Wd = c * _form(S, order, damp_rate, damp_rate, h) if damping else W0
-    GA = _mm(Gn, A)
-    GP = GP_[idx, :N_STEPS * n]
-    GAP = GAP_[idx, :N_STEPS * n]
-    prev = np.eye(NY)
-    power = phi.copy()
-    nxt = np.empty((NY, NY))  # buffers reused over the 48 steps: no allocation per step
-    prev_t = np.empty((NY, NY))
-    tmp = np.empty((NY, NY))
-    term2 = np.empty((NY, NY))
-    for kk in range(N_STEPS):
-        PP[idx, kk] = power
-        _mm_into(Gn, power, GP[kk * n:(kk + 1) * n])
-        _mm_into(GA, power, GAP[kk * n:(kk + 1) * n])
-        prev_t[:] = prev.T
-        _mm_into(prev_t, W0, tmp)
-        _mm_into(tmp, prev, term2)
-        CC_[idx, kk] = term2 if kk == 0 else CC_[idx, kk - 1] + term2
-        if damping:
-            _mm_into(prev_t, Wd, tmp)
-            _mm_into(tmp, prev, term2)
-            CD_[idx, kk] = term2 if kk == 0 else CD_[idx, kk - 1] + term2
-        prev[:] = power
-        _mm_into(phi, power, nxt)
-        power, nxt = nxt, power
-    A_[idx] = A
+    BUILT, W0_, WD_, GA_, SCR = st[29]
+    W0_[idx] = W0
+    WD_[idx] = Wd
+    GA_[idx, :n] = _mm(Gn, A)
     G_[idx] = G
+    PP[idx, 0] = phi
+    BUILT[idx] = 0
+    _extend(PP[idx], GP_[idx], GAP_[idx], CC_[idx], CD_[idx], W0_[idx], WD_[idx], G_[idx],
+            GA_[idx], n, damping, BUILT[idx:idx + 1], FIRST_STEPS, SCR)
+    A_[idx] = A
     NG[idx] = n
     KIND[idx] = kinds
     TAU[idx] = tau
@@ -434,6 +425,44 @@ def _form(S: np.ndarray, order: int, u: np.ndarray, v: np.ndarray, h: float) -> 
             for q2 in range(NY):
                 M[q, q2] += a[j, q] * Bj[q2]
     return 0.5 * (M + M.T)
+
+
+@njit(cache=True, fastmath=FAST, **LEAN)
+def _extend(P: np.ndarray, GP: np.ndarray, GAP: np.ndarray, C: np.ndarray, CD: np.ndarray,
+            W0: np.ndarray, Wd: np.ndarray, G: np.ndarray, GA: np.ndarray, n: int,
+            damping: bool, built: np.ndarray, upto: int, scr: np.ndarray) -> None:
+    """A mode's grid tables from step ``built[0]`` up to ``upto`` (exclusive), each step's
+    from the one before, as they would be built all at once: the powers P[k] = Phi^(k+1)
+    (P[0] = Phi is set), the guards on them G P[k] and their rates G A P[k], and the
+    cumulative energy forms C[k] = sum_{j<=k} P[j-1]^T W P[j-1] (P[-1] = I). A mode is built
+    with its first FIRST_STEPS; a run that jumps further extends them (most modes of a run
+    are left within a few grid steps)."""
+    prev_t, tmp, term2, eye = scr[0], scr[1], scr[2], scr[3]
+    for kk in range(built[0], upto):
+        if kk > 0:
+            _mm_into(P[0], P[kk - 1], P[kk])
+        power = P[kk]
+        _mm_into(G[:n], power, GP[kk * n:(kk + 1) * n])
+        _mm_into(GA[:n], power, GAP[kk * n:(kk + 1) * n])
+        for i in range(NY):
+            for j in range(NY):
+                eye[i, j] = 1.0 if i == j else 0.0
+        prev = P[kk - 1] if kk > 0 else eye
+        for i in range(NY):
+            for j in range(NY):
+                prev_t[i, j] = prev[j, i]
+        _mm_into(prev_t, W0, tmp)
+        _mm_into(tmp, prev, term2)
+        for i in range(NY):
+            for j in range(NY):
+                C[kk, i, j] = term2[i, j] if kk == 0 else C[kk - 1, i, j] + term2[i, j]
+        if damping:
+            _mm_into(prev_t, Wd, tmp)
+            _mm_into(tmp, prev, term2)
+            for i in range(NY):
+                for j in range(NY):
+                    CD[kk, i, j] = term2[i, j] if kk == 0 else CD[kk - 1, i, j] + term2[i, j]
+    built[0] = upto
 
 
 @njit(cache=True)
@@ -875,7 +904,8 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
              GS: np.ndarray, n_g: int, order: int, tau: np.ndarray, r: float, dvec: np.ndarray,
              c_damp: float, damping: bool, ledger: bool, cT: np.ndarray, vec: np.ndarray,
              VS: np.ndarray, pw: np.ndarray, flags: np.ndarray, dt_keys: np.ndarray,
-             dt_mats: np.ndarray, dt_next: np.ndarray):
+             dt_mats: np.ndarray, dt_next: np.ndarray, W0: np.ndarray, Wd: np.ndarray,
+             G: np.ndarray, GA: np.ndarray, built: np.ndarray, scr: np.ndarray):
     """Advance from ``y0`` at ``t0`` towards ``t_end`` in one mode: jump over grid steps in
     which no guard comes near zero, then locate the first crossing on the series. The
     buffers are the store's scratch (:func:`new_store`).
@@ -891,7 +921,9 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
     end) is first taken whole with the mode's transition matrix for its length
     (:func:`_transition`) and its guards checked at both ends as on the grid: only where one
     may reach zero are its series and roots computed. ``dt_keys``, ``dt_mats`` and
-    ``dt_next`` are the mode's kept transitions."""
+    ``dt_next`` are the mode's kept transitions. The grid tables are extended
+    (:func:`_extend`, from ``W0``, ``Wd``, ``G``, ``GA``; ``built[0]`` steps exist) where a
+    jump first reaches a step not built yet."""
     y = vec[W_YA, :NY]
     other = vec[W_YB, :NY]  # the grid jump's product goes here, then the two swap
     _copy(y, y0, NY)
@@ -919,6 +951,9 @@ def _advance(y0: np.ndarray, t0: float, t_end: float, h: float, P: np.ndarray,
             for i in range(n_g):  # guard rates at the previous grid point
                 dprev[i] = cT[i, 1] if order > 1 else 0.0
             for j in range(m):
+                if j == built[0]:
+                    _extend(P, GP, GAP, C, CD, W0, Wd, G, GA, n_g, damping, built,
+                            min(N_STEPS, 2 * j), scr)
                 bad = False
                 for i in range(n_g):
                     row = j * n_g + i
@@ -1033,7 +1068,8 @@ def run(st, prm: np.ndarray, law: np.ndarray, pv: np.ndarray,
             y, t, t_end, h, st[9][m], st[14][m], st[15][m], st[10][m], st[18][m], st[16][m],
             st[17][m], n, order, st[5][m], prm[R], st[19][m], prm[CC], damping, ledger,
             st[22], st[23], st[24], st[25], st[26], st[28][0][m], st[28][1][m],
-            st[28][2][m:m + 1])
+            st[28][2][m:m + 1], st[29][1][m], st[29][2][m], st[2][m], st[29][3][m],
+            st[29][0][m:m + 1], st[29][4])
         y_new = st[23][W_YNEW, :NY]
         hits = st[26][0, :n]
         fr = st[20][m]

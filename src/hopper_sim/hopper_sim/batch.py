@@ -164,18 +164,6 @@ def sample_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
                 0, modes, ledger)
 
 
-def _each_once(items: Sequence, build) -> list[np.ndarray]:
-    """build(item) for every item, called once per distinct object."""
-    made: dict[int, np.ndarray] = {}
-    out = []
-    for item in items:
-        row = made.get(id(item))
-        if row is None:
-            row = made[id(item)] = build(item)
-        out.append(row)
-    return out
-
-
 def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
          x0: Sequence[State] | np.ndarray,
          t0: np.ndarray, inputs: np.ndarray, ends: np.ndarray, reselect: bool,
@@ -187,10 +175,33 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
     if not (len(laws) == n and len(x0) == n and len(phases) == n):
         raise ValueError(f"params, laws, x0 and phases must have one entry per set: {n}, "
                          f"{len(laws)}, {len(x0)}, {len(phases)}")
-    # sets often share one robot and one law: each one's engine rows are built once
-    prms = np.array(_each_once(params, param_vector)).reshape(n, len(kb.PARAM_NAMES))
-    law_arr = np.array(_each_once(laws, law_array)).reshape(n, 2, 6)
-    robot_law = np.concatenate([prms, law_arr.reshape(n, 12)], axis=1)  # a set's mode key
+    # sets often share one robot and one law: the engine rows and the mode key (the rows'
+    # bytes) of each distinct pair of objects are made once, and equal keys get one code
+    pairs: dict[tuple[int, int], int] = {}
+    codes: dict[bytes, int] = {}
+    pair_code = np.empty(n, dtype=np.int64)
+    prm_rows: list[np.ndarray] = []  # per pair
+    law_rows: list[np.ndarray] = []
+    key_code: list[int] = []
+    key_bytes: list[bytes] = []  # per code
+    for i in range(n):
+        pk = (id(params[i]), id(laws[i]))
+        c = pairs.get(pk)
+        if c is None:
+            c = pairs[pk] = len(prm_rows)
+            pr, la = param_vector(params[i]), law_array(laws[i])
+            key = np.concatenate([pr, la.reshape(12)]).tobytes()
+            kc = codes.get(key)
+            if kc is None:
+                kc = codes[key] = len(key_bytes)
+                key_bytes.append(key)
+            key_code.append(kc)
+            prm_rows.append(pr)
+            law_rows.append(la)
+        pair_code[i] = c
+    prms = np.asarray(prm_rows, dtype=float).reshape(-1, len(kb.PARAM_NAMES))[pair_code]
+    law_arr = np.asarray(law_rows, dtype=float).reshape(-1, 2, 6)[pair_code]
+    set_key = np.asarray(key_code, dtype=np.int64)[pair_code]
     x = np.array(x0, dtype=float).reshape(n, 4)
     y0 = np.zeros((n, 6))
     y0[:, :4] = x
@@ -234,25 +245,22 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
         hp = np.zeros(m, dtype=np.int64)
         smp = np.zeros((m, ends.shape[1], 6))
         # sets of one robot and law share the modes built: the engine runs them as a group
-        keys = [row.tobytes() for row in robot_law[todo]]
-        order = sorted(range(m), key=keys.__getitem__)
-        # ... of at most a share of the sets, so that one robot's many runs use every core
-        most = max(1, -(-m // (2 * numba.get_num_threads())))
-        firsts, size = [], 0
-        for k in range(m):
-            size += 1
-            if k == 0 or keys[order[k]] != keys[order[k - 1]] or size > most:
-                firsts.append(k)
-                size = 1
+        # of at most a share of the sets, so that one robot's many runs use every core; a
+        # robot and law split over several groups has a store (a part) for each
+        order = np.argsort(set_key[todo], kind="stable")
         rows = todo[order]
-        group_keys: list[tuple[bytes, int]] = []
-        for k in range(len(firsts)):  # a robot and law split over several groups: a store each
-            same = k and keys[order[firsts[k]]] == keys[order[firsts[k - 1]]]
-            part = group_keys[-1][1] + 1 if same else 0
-            group_keys.append((keys[order[firsts[k]]], part))
+        sk = set_key[rows]
+        most = max(1, -(-m // (2 * numba.get_num_threads())))
+        new_key = np.ones(m, dtype=bool)
+        new_key[1:] = sk[1:] != sk[:-1]
+        at = np.arange(m)
+        pos = at - np.maximum.accumulate(np.where(new_key, at, 0))  # place in its key's run
+        firsts = np.flatnonzero(new_key | (pos % most == 0))
+        group_keys = [(key_bytes[k], p) for k, p in zip(sk[firsts].tolist(),
+                                                         (pos[firsts] // most).tolist())]
         slots = cache.slots(group_keys)
         kb.run_batch(cache.stores, slots, prms[rows[firsts]], law_arr[rows[firsts]],
-                     np.array([*firsts, m]), y0[rows], ph0[rows], t0[rows], inputs[rows],
+                     np.append(firsts, m), y0[rows], ph0[rows], t0[rows], inputs[rows],
                      ends[rows], reselect, HybridSimulator.max_step, ev, n_ev, status, y_end,
                      ph_end, w, hp, smp, stop_hops, ledger)
         todo = rows

@@ -201,7 +201,7 @@ def find_cycles(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], guess
         idx = [s[0] for s in sets]
         pw, apex, errors = return_maps([params[i] for i in idx], [laws[i] for i in idx],
                                        np.array([s[1] for s in sets]), modes=modes)
-        still = []
+        stepping: list[tuple[int, np.ndarray]] = []  # (set, f) of the sets taking a step
         for i in active:
             k0, k1 = ranges[i]
             failed = next((e for e in errors[k0:k1] if e is not None), None)
@@ -221,10 +221,12 @@ def find_cycles(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], guess
                 results[i] = CycleResult(w[i].copy(), np.linalg.eigvals(jac_i), jac_i,
                                          float(apex[k0]), float(np.max(np.abs(f))), int(its[i]))
                 continue
+            stepping.append((i, f))
+        steps = _newton_steps([jacs[i] for i, _ in stepping], [f for _, f in stepping])
+        still = []
+        for (i, _), dw in zip(stepping, steps):
             its[i] += 1
-            try:
-                dw = np.linalg.solve(jac_i - np.eye(3), -f)
-            except np.linalg.LinAlgError:
+            if dw is None:
                 results[i] = NoCycleError("the return map's Jacobian minus the identity is "
                                           f"singular at {w[i].tolist()}")
                 continue
@@ -242,6 +244,25 @@ def find_cycles(params: Sequence[HopperParams], laws: Sequence[TorqueLaw], guess
             still.append(i)
         active = still
     return [r for r in results if r is not None]
+
+
+def _newton_steps(jacs: list, fs: list[np.ndarray]) -> list[np.ndarray | None]:
+    """The Newton step dw of (J - I) dw = -f for every (J, f), in one stacked solve (each
+    system solved as on its own); None where J - I is singular."""
+    if not jacs:
+        return []
+    a = np.array(jacs) - np.eye(3)
+    b = -np.array(fs)[:, :, None]
+    try:
+        return list(np.linalg.solve(a, b)[:, :, 0])
+    except np.linalg.LinAlgError:  # one is singular: each on its own, to tell which
+        out: list[np.ndarray | None] = []
+        for ai, bi in zip(a, b):
+            try:
+                out.append(np.linalg.solve(ai, bi)[:, 0])
+            except np.linalg.LinAlgError:
+                out.append(None)
+        return out
 
 
 def _columns(sets: list[tuple[int, np.ndarray]], i: int, w: np.ndarray, step: float,

@@ -156,3 +156,38 @@ def test_modes_kept_between_calls_and_a_stop_at_a_touchdown_change_nothing_else(
         td = fresh.of_kind(i, "touchdown")
         assert third.hops[i] == 3 and np.array_equal(third.events[i][-1], td[2])
         assert np.array_equal(third.final[i], td[2, 2:6])  # it ended there
+
+
+def test_grid_tables_grown_as_runs_reach_them_are_the_powers_and_sums_they_stand_for():
+    """A mode is built with its first grid steps; a run that jumps further grows its tables.
+    Every step built, in whatever chunks, is Phi^(k+1), the guards and their rates on it, and
+    the running sum of the one-step energy forms."""
+    from hopper_sim import _engine as kb
+    from hopper_sim.batch import ModeCache
+
+    prm = HopperParams()
+    law = TorqueLaw.paper(prm, 1.2, 80.0, 10.0, p_ref=prm.p_min)
+    modes = ModeCache()
+    simulate_batch([prm], [law], [State(0.7, 0.0, prm.p_min, 0.0)], 3.0, modes=modes)
+    st = modes.stores[0]
+    count = int(st[13][0])
+    built, w0, _, ga, _ = st[29]
+    steps = built[:count]
+    # modes left within a few steps keep their first ones; flight and stance grew theirs
+    assert steps.min() == kb.FIRST_STEPS and steps.max() > 2 * kb.FIRST_STEPS
+    assert np.all(steps <= kb.N_STEPS)
+    for idx in range(count):
+        n, P, C = int(st[3][idx]), st[9][idx], st[10][idx]
+        G = st[2][idx, :n]
+        prev = np.eye(6)
+        total = np.zeros((6, 6))
+        for k in range(int(steps[idx])):
+            power = np.linalg.matrix_power(P[0], k + 1)
+            assert np.allclose(P[k], power, rtol=1e-11, atol=1e-13), (idx, k)
+            assert np.allclose(st[14][idx, k * n:(k + 1) * n], G @ P[k], rtol=1e-12, atol=1e-14)
+            assert np.allclose(st[15][idx, k * n:(k + 1) * n], ga[idx, :n] @ P[k], rtol=1e-12,
+                               atol=1e-14)
+            total = total + prev.T @ w0[idx] @ prev
+            assert np.allclose(C[k], total, rtol=1e-11, atol=1e-16), (idx, k)
+            prev = P[k]
+    modes.release()

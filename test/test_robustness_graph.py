@@ -90,8 +90,13 @@ def _pause(g, on: bool) -> float:
     if not hasattr(g, "pause_client"):
         g.pause_client = g.rcl().create_client(SetBool, "/plant/pause")
     assert g.pause_client.wait_for_service(timeout_sec=10)
-    done = g.pause_client.call_async(SetBool.Request(data=on))
-    assert g.spin_until(done.done, timeout=10) and done.result().success
+    # the call is asked again if no answer came in 10 s (a loaded host's whole suite once left
+    # one unanswered; pausing or running on twice is the same as once)
+    for _ in range(3):
+        done = g.pause_client.call_async(SetBool.Request(data=on))
+        if g.spin_until(done.done, timeout=10):
+            break
+    assert done.done() and done.result().success
     return float(done.result().message.split("t = ")[1].split()[0])
 
 

@@ -84,8 +84,20 @@ class Tools:
                 pass
         return codes
 
-    def param(self, node: str, name: str) -> str:
-        out = self("param", "get", node, name).stdout.strip()
+    def param(self, node: str, name: str, timeout: float = 60.0) -> str:
+        """``ros2 param get NODE NAME``'s value. A CLI that does not hear from its daemon in
+        time looks the node up in a graph of its own, which may not have discovered it yet
+        ("Node not found" just after ``ros2 node list`` had it, seen on a loaded host): asked
+        again until ``timeout``."""
+        end = time.monotonic() + timeout
+        while True:
+            got = self("param", "get", node, name, check=False)
+            if (got.returncode == 0 or "Node not found" not in got.stdout + got.stderr
+                    or time.monotonic() >= end):
+                break
+            time.sleep(0.5)
+        assert got.returncode == 0, f"ros2 param get {node} {name}: {got.stdout}{got.stderr}"
+        out = got.stdout.strip()
         return out.split(" is: ", 1)[1] if " is: " in out else out
 
     def wait_output(self, *args: str, has: set[str], timeout: float = 60.0) -> str:

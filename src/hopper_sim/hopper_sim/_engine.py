@@ -202,7 +202,7 @@ def new_store(damping: bool):
     the guards hit and the event kinds, the friction options; last, per mode, the transition
     matrices over the last two step lengths shorter than the grid step (their lengths, NaN
     where none, and which one goes next): a replay's pieces mostly have one length; and the
-    key (phase, cz, cp, piece) of the mode :func:`select` asks to be built; last, what builds
+    key (phase, cz, cp, piece) of the mode :func:`select` asks to be built; then what builds
     a mode's grid tables beyond their first FIRST_STEPS steps when a run first needs them
     (:func:`_extend`): per mode the steps built, the one-step energy forms (motor work,
     damping) and the guards' rates G A, then the extension's scratch matrices."""
@@ -438,15 +438,15 @@ def _extend(P: np.ndarray, GP: np.ndarray, GAP: np.ndarray, C: np.ndarray, CD: n
     with its first FIRST_STEPS; a run that jumps further extends them (most modes of a run
     are left within a few grid steps)."""
     prev_t, tmp, term2, eye = scr[0], scr[1], scr[2], scr[3]
+    for i in range(NY):
+        for j in range(NY):
+            eye[i, j] = 1.0 if i == j else 0.0
     for kk in range(built[0], upto):
         if kk > 0:
             _mm_into(P[0], P[kk - 1], P[kk])
         power = P[kk]
         _mm_into(G[:n], power, GP[kk * n:(kk + 1) * n])
         _mm_into(GA[:n], power, GAP[kk * n:(kk + 1) * n])
-        for i in range(NY):
-            for j in range(NY):
-                eye[i, j] = 1.0 if i == j else 0.0
         prev = P[kk - 1] if kk > 0 else eye
         for i in range(NY):
             for j in range(NY):

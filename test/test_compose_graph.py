@@ -35,7 +35,10 @@ def test_composed_nodes_are_the_graphs_nodes_and_outside_listeners_see_every_sam
     # every step answered once: a composed subscriber that also took the DDS copy of a sample
     # it had in the process would answer it twice, and the plant would count a stale command
     assert plant()["steps"] == "3000" and plant()["stale_stamp"] == "0", plant()
-    g.spin_until(lambda: commands and _stamp(commands[-1]) == 2_999_000_000, timeout=10)
+    # every stream's last sample comes, however far behind this process is (beside two busy
+    # loops it was still 0.8 s of samples behind in the sensors 10 s after the plant finished)
+    g.spin_until(lambda: all(s and _stamp(s[-1]) == 2_999_000_000
+                             for s in (sensors, states, commands)), timeout=60)
     for stream in (sensors, states, commands):
         # this process cannot keep up with the composed graph and loses samples (a reliable
         # writer's history is 1 s); what it gets comes once each, in order, up to the end

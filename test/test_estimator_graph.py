@@ -49,12 +49,18 @@ def test_estimator_meets_its_targets_against_truth_over_20_s(tmp_path):
     true_td = [t for (t0, p0), (t, p) in zip(seq, seq[1:]) if p0 == 0 and p == 1]
     true_lo = [t for (t0, p0), (t, p) in zip(seq, seq[1:]) if p0 == 1 and p == 0]
     assert len(true_td) >= 30 and len(true_lo) >= 30
+    # matched both ways away from the window's ends: a transition at truth's first sample is
+    # not seen as one, but its event 1 ms later is in the window (beside two busy loops this
+    # process's first sample fell on a touchdown)
+    lo, hi = t_start + 3_000_000, t_end - 3_000_000
     for kind, true in ((PhaseEvent.TOUCHDOWN, true_td), (PhaseEvent.LIFTOFF, true_lo)):
-        found = [_stamp(e) for e in events
-                 if e.event == kind and t_start < _stamp(e) <= t_end]
-        assert len(found) == len(true), (kind, len(found), len(true))
-        for t, f in zip(true, found):
-            assert abs(f - t) <= 2_000_000, (kind, t, f)
+        found = [_stamp(e) for e in events if e.event == kind]
+        for t in (t for t in true if lo < t <= hi):
+            near = [f for f in found if abs(f - t) <= 2_000_000]
+            assert len(near) == 1, (kind, t, near)
+        for f in (f for f in found if lo < f <= hi):
+            near = [t for t in true if abs(f - t) <= 2_000_000]
+            assert len(near) == 1, (kind, f, near)
     # BOTTOM and APEX once per hop
     for kind in (PhaseEvent.BOTTOM, PhaseEvent.APEX):
         hops = [e.hop for e in events if e.event == kind]

@@ -195,6 +195,9 @@ def run(drv, seconds, torque=None, until=None):
     return samples
 
 
+# the board's thread and the driver share this interpreter on wall-clock time: with the
+# suite's other processes and two busy loops beside them it went a second without sending
+@pytest.mark.realtime
 def test_the_driver_configures_arms_and_commands_over_can(served):
     srv = served()
     # a 1 s watchdog: the board's thread here shares the interpreter with the driver, and on a
@@ -295,6 +298,7 @@ def test_lost_frames_are_lived_through(served):
     assert b["frames_dropped"] > 10 and b["frames_unsent"] > 10, b  # it did lose frames
 
 
+@pytest.mark.realtime  # as above: the board's thread must run within the 6 ms
 def test_after_a_late_driver_every_device_cycle_is_still_read_in_order(served):
     """The board's cycles are queued: a driver that did not read for 6 ms then reads each of
     them, oldest first, none skipped. (Their spacing is not checked: the board's thread here

@@ -36,7 +36,7 @@ def test_composed_nodes_are_the_graphs_nodes_and_outside_listeners_see_every_sam
     # it had in the process would answer it twice, and the plant would count a stale command
     assert plant()["steps"] == "3000" and plant()["stale_stamp"] == "0", plant()
     # every stream's last sample comes, however far behind this process is (beside two busy
-    # loops it was still 0.8 s of samples behind in the sensors 10 s after the plant finished)
+    # loops one stream ended at 2.19 s of 3 when the wait for the commands' last was over)
     g.spin_until(lambda: all(s and _stamp(s[-1]) == 2_999_000_000
                              for s in (sensors, states, commands)), timeout=60)
     for stream in (sensors, states, commands):

@@ -50,8 +50,8 @@ def test_estimator_meets_its_targets_against_truth_over_20_s(tmp_path):
     true_lo = [t for (t0, p0), (t, p) in zip(seq, seq[1:]) if p0 == 1 and p == 0]
     assert len(true_td) >= 30 and len(true_lo) >= 30
     # matched both ways away from the window's ends: a transition at truth's first sample is
-    # not seen as one, but its event 1 ms later is in the window (beside two busy loops this
-    # process's first sample fell on a touchdown)
+    # not seen as one, but its event 1 ms later is in the window (the likely reason for the
+    # one event too many, 46 against 45, seen beside two busy loops)
     lo, hi = t_start + 3_000_000, t_end - 3_000_000
     for kind, true in ((PhaseEvent.TOUCHDOWN, true_td), (PhaseEvent.LIFTOFF, true_lo)):
         found = [_stamp(e) for e in events if e.event == kind]

@@ -84,18 +84,23 @@ class Tools:
                 pass
         return codes
 
-    def param(self, node: str, name: str, timeout: float = 60.0) -> str:
-        """``ros2 param get NODE NAME``'s value. A CLI that does not hear from its daemon in
-        time looks the node up in a graph of its own, which may not have discovered it yet
-        ("Node not found" just after ``ros2 node list`` had it, seen on a loaded host): asked
-        again until ``timeout``."""
+    def poll(self, *args: str, until, timeout: float = 60.0) -> subprocess.CompletedProcess:
+        """``ros2 ARGS`` run again every 0.5 s until ``until(result)`` holds or ``timeout`` has
+        passed; the last result. The CLI's view of the graph lags the graph: its daemon, or
+        the graph of its own it falls back to, discovers nodes and endpoints a little late."""
         end = time.monotonic() + timeout
         while True:
-            got = self("param", "get", node, name, check=False)
-            if (got.returncode == 0 or "Node not found" not in got.stdout + got.stderr
-                    or time.monotonic() >= end):
-                break
+            got = self(*args, check=False)
+            if until(got) or time.monotonic() >= end:
+                return got
             time.sleep(0.5)
+
+    def param(self, node: str, name: str, timeout: float = 60.0) -> str:
+        """``ros2 param get NODE NAME``'s value, asked again while the CLI says "Node not
+        found" (seen just after ``ros2 node list`` had it, on a loaded host)."""
+        got = self.poll("param", "get", node, name, timeout=timeout,
+                        until=lambda r: r.returncode == 0
+                        or "Node not found" not in r.stdout + r.stderr)
         assert got.returncode == 0, f"ros2 param get {node} {name}: {got.stdout}{got.stderr}"
         out = got.stdout.strip()
         return out.split(" is: ", 1)[1] if " is: " in out else out
@@ -104,13 +109,8 @@ class Tools:
         """The output of ``ros2 ARGS`` once every line of ``has`` is among its lines (or the
         timeout has passed): a node the CLI lists may not have had its endpoints discovered
         yet, so what it publishes and takes shows a little later."""
-        end = time.monotonic() + timeout
-        while True:
-            out = self(*args, check=False).stdout
-            lines = {ln.strip() for ln in out.splitlines()}
-            if has <= lines or time.monotonic() >= end:
-                return out
-            time.sleep(0.5)
+        return self.poll(*args, timeout=timeout, until=lambda r: has <= {
+            ln.strip() for ln in r.stdout.splitlines()}).stdout
 
     def wait_nodes(self, names: set[str], timeout: float = 60.0) -> set[str]:
         return set(self.wait_output("node", "list", has=names, timeout=timeout).split())

@@ -5,8 +5,9 @@ with the recorded torque, from its own initial state, and the body height and ac
 the replay are compared with the measured ones at every sample. The fitted parameters are shared
 by all hops; each hop's initial state (z, zdot, p, pdot) is fitted too, so that one hop's error
 does not carry into the next and the quantised encoders need no differentiation. The Jacobian is
-sparse (a hop's residuals depend on its own initial state and the shared parameters only), which
-``scipy.optimize.least_squares`` exploits through ``jac_sparsity``.
+sparse (a hop's residuals depend on its own initial state and the shared parameters only): one
+perturbed vector gives a component of every hop's initial state at once, and a Jacobian's
+perturbed vectors are replayed as one batch on the compiled engine (:class:`_Jacobian`).
 
 Residuals are weighted per channel by their noise level: a first pass with nominal levels, then
 again with each channel's residual RMS (feasible generalised least squares), so the reported
@@ -24,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import csc_matrix
+from threadpoolctl import threadpool_limits
 
 from hopper_ident.replay import (
     Recording,
@@ -53,6 +55,7 @@ AT_BOUND = 1e-6     # of the scale: an estimate this close to its bound is on it
 NO_EFFECT = 1e-9    # m: a parameter whose 10 % change moves the trajectories less does not act
 MISS = 1.0         # m: residual of a sample the model could not replay (refused start)
 DIFF_STEP = 1e-7    # relative finite-difference step of the Jacobians
+DIFF_FLOOR = float(np.sqrt(np.finfo(float).eps))  # of max(1, |x|): where DIFF_STEP vanishes
 MAX_NFEV = 40       # iterations of each least-squares pass
 STARTS = 3          # fits at most: from the given values, then from screened others
 MAX_STARTS = 16
@@ -149,17 +152,69 @@ class Evaluator:
         return out
 
 
-class _Batched:
-    """A map for ``least_squares(workers=...)``: the finite-difference points of a Jacobian
-    evaluated as one batch (``to_theta`` makes the full vector from the solver's)."""
+class _Jacobian:
+    """Forward-difference Jacobian of the residuals, as ``least_squares(jac=...)`` calls it.
 
-    def __init__(self, ev: Evaluator, to_theta, count) -> None:
-        self.ev, self.to_theta, self.count = ev, to_theta, count
+    Column c's residuals are the rows ``rows[c]`` (a hop's own rows for its initial state, all
+    rows for a shared parameter). Columns whose rows do not overlap are perturbed together, so
+    that one perturbed vector gives several columns (greedily, in column order: each shared
+    parameter alone, each component of the hops' initial states for all hops at once), and the
+    vectors of one Jacobian are evaluated together by ``many`` (one batch on the engine, or one
+    after another). The differences are those ``least_squares`` takes with ``jac_sparsity``:
+    the step ``DIFF_STEP`` relative (``DIFF_FLOOR`` where that vanishes), one-sided away from a
+    bound, and the sparse matrix by rows."""
 
-    def __call__(self, _fun, xs) -> list[np.ndarray]:
-        thetas = [self.to_theta(np.asarray(x)) for x in xs]
-        self.count(len(thetas))
-        return self.ev.residuals_many(thetas)
+    def __init__(self, fun, rows: Sequence[tuple[int, int]], lo: Sequence[float],
+                 hi: Sequence[float], many) -> None:
+        self._fun, self._many = fun, many
+        self.rows = [(int(a), int(b)) for a, b in rows]
+        self.lo, self.hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        self.m = max(b for _, b in self.rows)
+        self._indptr = np.concatenate([[0], np.cumsum([b - a for a, b in self.rows])])
+        self._indices = np.concatenate([np.arange(a, b) for a, b in self.rows])
+        self.groups: list[list[int]] = []
+        taken: list[list[tuple[int, int]]] = []
+        for c, (a, b) in enumerate(self.rows):
+            for g, spans in enumerate(taken):
+                if all(b <= a2 or b2 <= a for a2, b2 in spans):
+                    self.groups[g].append(c)
+                    spans.append((a, b))
+                    break
+            else:
+                self.groups.append([c])
+                taken.append([(a, b)])
+        self._last: tuple[bytes, np.ndarray] | None = None
+
+    def fun(self, x: np.ndarray) -> np.ndarray:
+        f = self._fun(x)
+        self._last = (x.tobytes(), f)
+        return f
+
+    def __call__(self, x: np.ndarray):
+        if self._last is not None and self._last[0] == x.tobytes():
+            f0 = self._last[1]
+        else:
+            f0 = self.fun(x)
+        sign = np.where(x >= 0.0, 1.0, -1.0)
+        h = DIFF_STEP * sign * np.abs(x)
+        h = np.where((x + h) - x == 0.0, DIFF_FLOOR * sign * np.maximum(1.0, np.abs(x)), h)
+        h = np.where((x + h > self.hi) | (x + h < self.lo), -h, h)
+        dx = (x + h) - x
+        points = []
+        for cols in self.groups:
+            pt = x.copy()
+            pt[cols] += h[cols]
+            points.append(pt)
+        res = self._many(points)
+        n = len(self.rows)
+        data = [np.empty(0)] * n
+        for cols, r in zip(self.groups, res):
+            for c in cols:
+                a, b = self.rows[c]
+                data[c] = (r[a:b] - f0[a:b]) / dx[c]
+        # by rows, the form the solver's products take it in (their sums in its order)
+        return csc_matrix((np.concatenate(data), self._indices, self._indptr),
+                          shape=(self.m, n)).tocsr()
 
 
 _WORKER: Evaluator | None = None
@@ -214,7 +269,17 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
     ``starts`` fits at most: from ``base``'s values, then, where that fit ended in a local
     minimum (values far from the truth can), from up to ``starts - 1`` other starting points
     that replay the bag closer than its estimates (:func:`_other_starts`); the fit with the
-    smallest residual wins."""
+    smallest residual wins.
+
+    The solver's linear algebra runs on one BLAS thread: OpenBLAS's idle threads spin for a
+    while after each call, and beside the engine's threads on the same cores they made every
+    replay two to four times slower."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _identify(rec, base, names, workers, max_hops, progress, stepwise, starts)
+
+
+def _identify(rec: Recording, base: HopperParams, names: tuple[str, ...], workers: int | None,
+              max_hops: int | None, progress, stepwise: bool, starts: int) -> FitResult:
     names = check_names(list(names))
     if not 1 <= starts <= MAX_STARTS:
         raise IdentifyError(f"--starts = {starts}: allowed range is [1, {MAX_STARTS}]")
@@ -239,15 +304,9 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
     theta0[:ng] = np.maximum(theta0[:ng], np.array(lo[:ng]) + START_INSIDE * scale[:ng])
     rows = [2 * (b - a) for a, b in segs]
     offsets = np.concatenate([[0], np.cumsum(rows)])
-    # every residual depends on the shared parameters and on its own hop's initial state: the
-    # pattern is small enough to write densely, then given in the form the solver takes (a
-    # lil_matrix took longer to fill than a replay, and the solver converted it on every call)
-    pattern = np.zeros((int(offsets[-1]), len(theta0)), dtype=np.int8)
-    pattern[:, :ng] = 1
-    for j in range(len(segs)):
-        pattern[offsets[j]:offsets[j + 1], ng + 4 * j:ng + 4 * j + 4] = 1
-    sparsity = csc_matrix(pattern)
-    state_sparsity = csc_matrix(pattern[:, ng:])
+    # every residual depends on the shared parameters and on its own hop's initial state
+    rows_of = [(0, int(offsets[-1]))] * ng + [(int(offsets[j]), int(offsets[j + 1]))
+                                              for j in range(len(segs)) for _ in range(4)]
     procs = workers if workers is not None else min(os.cpu_count() or 1, 4)
     if not stepwise:
         use_cores(workers)
@@ -279,6 +338,13 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
             progress(calls[0])
         return np.concatenate(parts)
 
+    def many(thetas: list[np.ndarray]) -> list[np.ndarray]:
+        """The residual vectors of a Jacobian's points: one batch, or one after another."""
+        if stepwise:
+            return [fun(th) for th in thetas]
+        count(len(thetas))
+        return ev.residuals_many(thetas)
+
     def channel_rms(r: np.ndarray) -> tuple[float, float]:
         z = np.concatenate([r[offsets[j]:offsets[j] + rows[j] // 2] for j in range(len(segs))])
         p = np.concatenate([r[offsets[j] + rows[j] // 2:offsets[j + 1]]
@@ -289,26 +355,24 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
     def fit_from(theta0: np.ndarray) -> tuple[FitResult, np.ndarray]:
         ev.sigma = np.array(NOMINAL_SIGMA)
         rms_before = channel_rms(fun(theta0))
-        opts = dict(bounds=(lo, hi), x_scale=scale, diff_step=DIFF_STEP, method="trf", xtol=1e-8,
-                    ftol=1e-8, gtol=1e-8, max_nfev=MAX_NFEV)
+        opts = dict(bounds=(lo, hi), x_scale=scale, method="trf", xtol=1e-8, ftol=1e-8,
+                    gtol=1e-8, max_nfev=MAX_NFEV)
         # first the hops' initial states alone (the local fits leave velocity errors that the
         # shared parameters would otherwise bend to absorb), then everything together
         head = theta0[:ng]
         with_head = lambda x: np.concatenate([head, x])  # noqa: E731
-        states = least_squares(lambda x: fun(with_head(x)), theta0[ng:],
-                               jac_sparsity=state_sparsity, **{
-                                   **opts, "bounds": (lo[ng:], hi[ng:]), "x_scale": scale[ng:],
-                                   "max_nfev": 10},
-                               **({} if stepwise else {"workers": _Batched(ev, with_head,
-                                                                           count)}))
+        states_only = _Jacobian(lambda x: fun(with_head(x)), rows_of[ng:], lo[ng:], hi[ng:],
+                                lambda xs: many([with_head(x) for x in xs]))
+        states = least_squares(states_only.fun, theta0[ng:], jac=states_only, **{
+            **opts, "bounds": (lo[ng:], hi[ng:]),
+            "x_scale": scale[ng:], "max_nfev": 10})
         theta0 = np.concatenate([head, states.x])
-        opts["jac_sparsity"] = sparsity
-        if not stepwise:
-            opts["workers"] = _Batched(ev, lambda x: x, count)
-        sol = least_squares(fun, theta0, **opts)
+        full = _Jacobian(fun, rows_of, lo, hi, many)
+        sol = least_squares(full.fun, theta0, jac=full, **opts)
         # second pass: weights from each channel's own residual scatter
         ev.sigma = np.maximum(np.array(channel_rms(sol.fun)), 1e-8)
-        sol = least_squares(fun, sol.x, **opts)
+        full = _Jacobian(fun, rows_of, lo, hi, many)
+        sol = least_squares(full.fun, sol.x, jac=full, **opts)
         return _summarise(sol, ev, theta0, lo, scale, rms_before, channel_rms(sol.fun),
                           calls[0]), sol.x
 
@@ -316,10 +380,7 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
         fits = [fit_from(theta0)]
         begin = [theta0]
         if starts > 1:
-            batch = _Batched(ev, lambda x: x, count)
-            for point in _other_starts(theta0, fits[0][1], lo, hi, ng, starts - 1, (
-                    lambda ths: [fun(th) for th in ths]) if stepwise else (
-                    lambda ths: batch(None, ths))):
+            for point in _other_starts(theta0, fits[0][1], lo, hi, ng, starts - 1, many):
                 fits.append(fit_from(point))
                 begin.append(point)
         # the best by the residual in units of the nominal noise levels (each fit weighted its
@@ -329,9 +390,7 @@ def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAUL
         result.rms_before = fits[0][0].rms_before  # at the configuration's values
         result.tried = [({n: float(v) for n, v in zip(names, th[:ng])}, f.rms_after)
                         for th, (f, _) in zip(begin, fits)]
-        many = None if stepwise else (lambda ths: [np.asarray(r) for r in
-                                                   ev.residuals_many(ths)])
-        result.sensitivity = _sensitivity(fun, x, ev, channel_rms, many)
+        result.sensitivity = _sensitivity(x, ev, channel_rms, many)
         for name, (sz, sp) in result.sensitivity.items():
             if max(sz, sp) < NO_EFFECT:
                 result.not_identifiable[name] = (
@@ -451,16 +510,17 @@ def _summarise(sol, ev: Evaluator, theta0: np.ndarray, lo: list[float],
         segments=list(ev.segments), x0=sol.x[ng:].reshape(-1, 4), correlation_time=tau)
 
 
-def _sensitivity(fun, theta: np.ndarray, ev: Evaluator, channel_rms,
-                 many=None) -> dict[str, tuple[float, float]]:
+def _sensitivity(theta: np.ndarray, ev: Evaluator, channel_rms,
+                 many) -> dict[str, tuple[float, float]]:
     """RMS change of the replayed z and p [m] when each parameter grows by 10 % (or by 0.1 of
-    its unit where it is zero), the hops' initial states held (``many``: all in one batch)."""
+    its unit where it is zero), the hops' initial states held (``many``: the residual vectors
+    of a list of vectors)."""
     thetas = [theta]
     for i in range(len(ev.names)):
         th = theta.copy()
         th[i] += 0.1 * abs(th[i]) if abs(th[i]) > 1e-6 else 0.1
         thetas.append(th)
-    res = many(thetas) if many is not None else [fun(th) for th in thetas]
+    res = many(thetas)
     return {nme: channel_rms(r - res[0]) for nme, r in zip(ev.names, res[1:])}
 
 

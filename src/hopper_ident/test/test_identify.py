@@ -128,3 +128,47 @@ def test_the_correlation_time_counts_the_samples_that_share_an_error():
     # the larger channel's counts: z white, p shared
     mixed = np.concatenate([white[:4000], shared[:4000], white[4000:8000], shared[4000:8000]])
     assert 15 < correlation_time(mixed, segs) < 25
+
+
+def test_the_fits_jacobian_is_scipys_sparse_difference_bit_for_bit():
+    """Multiple shooting's pattern (2 shared columns, 3 blocks of 4 of unequal rows), with a
+    component at zero and one against its bound: the grouped differences the fit takes are
+    those least_squares would take with jac_sparsity, entry for entry."""
+    import numpy as np
+    from scipy.optimize._numdiff import approx_derivative
+    from scipy.sparse import csr_matrix
+
+    from hopper_ident.identify import DIFF_STEP, _Jacobian
+
+    sizes = [5, 3, 7]
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    rows = [(0, int(offsets[-1]))] * 2 + [(int(offsets[j]), int(offsets[j + 1]))
+                                          for j in range(3) for _ in range(4)]
+    grid = np.arange(int(offsets[-1]), dtype=float)
+
+    def fun(x):
+        out = np.empty(int(offsets[-1]))
+        for j in range(3):
+            a, b = offsets[j], offsets[j + 1]
+            s = x[2 + 4 * j:6 + 4 * j]
+            t = grid[a:b]
+            out[a:b] = (np.sin(x[0] * t + s[0]) * s[1] + np.exp(-x[1] * t) * s[2] ** 2
+                        + s[3] * t ** 2 * x[0])
+        return out
+
+    x = np.array([0.7, 1.3, 0.2, -0.4, 0.0, 2.0, 1.1, 0.5, -2.0, 3.0, 0.3, 0.9, 1.5, -1.2])
+    lo = np.full(len(x), -np.inf)
+    hi = np.full(len(x), np.inf)
+    hi[9] = 3.0  # at its bound: the step goes the other way
+    pattern = np.zeros((int(offsets[-1]), len(x)))
+    for c, (a, b) in enumerate(rows):
+        pattern[a:b, c] = 1.0
+    jac = _Jacobian(fun, rows, lo, hi, lambda xs: [fun(p) for p in xs])
+    assert len(jac.groups) == 2 + 4
+    got = jac(x)
+    want = approx_derivative(fun, x, method="2-point", rel_step=DIFF_STEP, bounds=(lo, hi),
+                             sparsity=csr_matrix(pattern))
+    assert np.array_equal(got.toarray(), want.toarray())
+    stored = got.tocoo()
+    assert sorted(zip(stored.row.tolist(), stored.col.tolist())) == sorted(
+        map(tuple, np.argwhere(pattern != 0).tolist()))

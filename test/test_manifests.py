@@ -15,7 +15,7 @@ ROSDEP = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-y
           "serial": "python3-serial", "can": "python3-can", "matplotlib": "python3-matplotlib",
           "numba": "python3-numba", "mcap": "python3-mcap", "mcap_ros2": "python3-mcap-ros2",
           "dask": "python3-dask", "distributed": "python3-distributed",
-          "foxglove": "python3-foxglove-sdk-pip"}
+          "foxglove": "python3-foxglove-sdk-pip", "threadpoolctl": "python3-threadpoolctl"}
 MODULE_PATH = re.compile(r"^hopper_\w+(\.\w+)+(:\w+)?$")  # a module named to be imported later
 PACKAGES = sorted(p.parent.name for p in SRC.glob("*/package.xml")
                   if (p.parent / p.parent.name).is_dir())

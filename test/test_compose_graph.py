@@ -39,12 +39,21 @@ def test_composed_nodes_are_the_graphs_nodes_and_outside_listeners_see_every_sam
     # loops one stream ended at 2.19 s of 3 when the wait for the commands' last was over)
     g.spin_until(lambda: all(s and _stamp(s[-1]) == 2_999_000_000
                              for s in (sensors, states, commands)), timeout=60)
-    for stream in (sensors, states, commands):
+    sent_again = int(plant()["samples_sent_again"])
+    for topic, stream in (("sensors", sensors), ("state", states), ("torque_command", commands)):
         # this process cannot keep up with the composed graph and loses samples (a reliable
-        # writer's history is 1 s); what it gets comes once each, in order, up to the end
+        # writer's history is 1 s); what it gets comes in order, up to the end, each once but
+        # for the plant's repeats of a sample whose reader matched after it went out (this
+        # process's, late on a loaded machine: the first sample twice), answered alike
         stamps = [_stamp(m) for m in stream]
         assert len(stamps) > 500 and stamps[-1] == 2_999_000_000, (len(stamps), stamps[-1:])
-        assert all(b > a for a, b in zip(stamps, stamps[1:]))
+        back = [k for k in range(1, len(stamps)) if stamps[k] < stamps[k - 1]]
+        assert not back, (f"/hopper/{topic}: {len(back)} sample(s) before the one before; "
+                          f"the first ones with neighbours: "
+                          f"{[stamps[max(k - 2, 0):k + 2] for k in back[:3]]}")
+        repeats = [k for k in range(1, len(stamps)) if stamps[k] == stamps[k - 1]]
+        assert all(stream[k] == stream[k - 1] for k in repeats), f"/hopper/{topic}"
+        assert len(repeats) <= sent_again, (topic, len(repeats), sent_again)
     assert max(c.torque for c in commands) > 1.0  # it hops: the stance push
     # the graph sees the nodes' own endpoints, as with separate processes
     subs = {i.node_name for i in node.get_subscriptions_info_by_topic("/hopper/sensors")}

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 from numba import njit, prange
+from numba.typed import List
 
 PARAM_NAMES = ("k", "c", "g", "s0", "l0", "m_bn", "m_bnt", "m_n", "alpha", "eta", "r",
                "tau_hat", "omega_hat", "F_z_stance", "F_z_flight", "F_a", "p_min")
@@ -225,6 +226,35 @@ def new_store(damping: bool):
              np.zeros(4, np.int64)),
             (np.zeros(m, np.int64), np.empty((m, NY, NY)), np.empty((m, NY, NY)),
              np.empty((m, MAX_G, NY)), np.empty((4, NY, NY))))
+
+
+@njit(cache=True)
+def new_stores(n: int):
+    """A typed list of n (at least one) empty stores without damping, for the batch. The typed
+    list's own methods called from Python are compiled anew in every process (about 6 s here),
+    so the list is made, grown (:func:`grow_stores`) and emptied (:func:`empty_stores`) in
+    compiled code, whose machine code numba caches."""
+    out = List()
+    out.append(new_store(False))
+    for _ in range(n - 1):
+        out.append(new_store(False))
+    return out
+
+
+@njit(cache=True)
+def grow_stores(stores, n: int) -> None:
+    """Append empty stores to ``stores`` until it holds n."""
+    while len(stores) < n:
+        stores.append(new_store(False))
+
+
+@njit(cache=True)
+def empty_stores(stores, n: int) -> None:
+    """Mark the first n stores of ``stores`` empty: no mode built, none counted."""
+    for i in range(n):
+        st = stores[i]
+        st[0][:] = -1
+        st[13][0] = 0
 
 
 @njit(cache=True)

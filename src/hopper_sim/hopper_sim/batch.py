@@ -22,10 +22,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numba
 import numpy as np
-from numba.typed import List
 
 from hopper_sim import _engine as kb
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw, initial_phase, law_array, param_vector
@@ -71,7 +71,7 @@ def use_cores(n: int | None) -> None:
 
 FREE_STORES = 256  # emptied stores kept for reuse, in their caches' lists (each: about 1.7 MB
 #                   touched); a list that would take the count past it is let go
-_free: list = []
+_free: list[tuple[Any, int]] = []  # (typed list, stores it holds)
 
 
 class ModeCache:
@@ -83,12 +83,18 @@ class ModeCache:
     made: a store is about 10 MB of address space, of which the modes built touch a few MB.
     Allocating them anew for every chunk of a long sweep let the C heap grow (the freed blocks
     were not given back to the system), and a new typed list costs numba's typing of the
-    store's tuple on every store appended (about 0.3 ms each: most of a short replay)."""
+    store's tuple on every store appended (about 0.3 ms each: most of a short replay). The list
+    is made, grown and emptied by the engine's compiled functions (:func:`_engine.new_stores`):
+    its methods called from Python were compiled anew in every process."""
 
     def __init__(self) -> None:
         self._slots: dict[tuple[bytes, int], int] = {}
-        # the engine's typed list; entries past the slots in use are emptied stores to reuse
-        self.stores = _free.pop() if _free else List()
+        # the engine's typed list (made on the first slot) and how many stores it holds;
+        # entries past the slots in use are emptied stores to reuse
+        self.stores: Any = None
+        self._held = 0
+        if _free:
+            self.stores, self._held = _free.pop()
 
     def __len__(self) -> int:
         return len(self._slots)
@@ -100,21 +106,23 @@ class ModeCache:
             i = self._slots.get(k)
             if i is None:
                 i = self._slots[k] = len(self._slots)
-                if i == len(self.stores):
-                    self.stores.append(kb.new_store(False))
             out[j] = i
+        need = len(self._slots)
+        if self.stores is None:
+            self.stores, self._held = kb.new_stores(need), need
+        elif need > self._held:
+            kb.grow_stores(self.stores, need)
+            self._held = need
         return out
 
     def release(self) -> None:
         """Empty the stores and keep them for reuse; the cache is empty afterwards."""
-        for i in range(len(self._slots)):
-            st = self.stores[i]
-            st[0][:] = -1  # no mode is built
-            st[13][0] = 0  # none counted
+        if self.stores is not None:
+            kb.empty_stores(self.stores, len(self._slots))
+            if sum(held for _, held in _free) + self._held <= FREE_STORES:
+                _free.append((self.stores, self._held))
         self._slots.clear()
-        if sum(len(kept) for kept in _free) + len(self.stores) <= FREE_STORES:
-            _free.append(self.stores)
-        self.stores = List()
+        self.stores, self._held = None, 0
 
 
 def simulate_batch(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
@@ -287,6 +295,7 @@ def warm_up() -> None:
     prm = HopperParams()
     sample_batch([prm], [TorqueLaw.held()], [State(0.7, 0.0, prm.p_min, 0.0)],
                  np.array([[0.001, 0.002]]), np.array([[0.5, 0.4]]), reselect=True)
+    kb.grow_stores(kb.new_stores(1), 2)  # a cache that needs more stores than it made
 
 
 __all__ = ["BatchResult", "EVENT_NAMES", "ModeCache", "param_vector", "sample_batch",

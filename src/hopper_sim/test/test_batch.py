@@ -132,9 +132,11 @@ def test_a_released_cache_hands_its_emptied_stores_to_the_next_and_keeps_no_more
         assert np.array_equal(a, b)
     second.release()
     batch._free.clear()
-    monkeypatch.setattr(batch, "FREE_STORES", len(stores) - 1)
+    monkeypatch.setattr(batch, "FREE_STORES", 2)
     third = batch.ModeCache()
-    third.stores = stores
+    assert list(third.slots([(b"a", 0), (b"b", 0), (b"a", 0)])) == [0, 1, 0]
+    assert len(third.stores) == 2
+    assert list(third.slots([(b"c", 0)])) == [2] and len(third.stores) == 3  # grown
     third.release()
     assert batch._free == []  # past the cap: let go
 

@@ -109,7 +109,7 @@ class ModeCache:
             out[j] = i
         need = len(self._slots)
         if self.stores is None:
-            self.stores, self._held = kb.new_stores(need), need
+            self.stores, self._held = kb.new_stores(need), max(need, 1)  # one at least
         elif need > self._held:
             kb.grow_stores(self.stores, need)
             self._held = need

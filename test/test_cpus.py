@@ -1,4 +1,5 @@
-"""CPU placement: the nodes' ``cpus`` parameter and ``./hopper run --cpus``."""
+"""CPU placement (the nodes' ``cpus`` parameter and ``./hopper run --cpus``) and the launcher's
+end-of-run lines."""
 
 import os
 import tempfile
@@ -169,3 +170,19 @@ def test_a_nodes_rt_priority_puts_all_its_threads_on_sched_fifo():
         assert "rt_priority = 100: allowed range is [0, 99]" in bad.stderr()
     finally:
         g.close()
+
+
+def test_the_driver_timing_line_gives_the_latency_and_the_share_of_late_answers():
+    """The line a hardware run ends with, from the driver's last report: the latency
+    percentiles as the driver gave them, the late share of the answered commands, the zero
+    torques; before any command was answered, no share."""
+    from hopper_bringup.launcher import driver_timing
+
+    line = driver_timing({"samples": "9000", "commands_answered": "8000",
+                          "commands_later_than_period": "200", "latency_p50_ms": "0.910",
+                          "latency_p99_ms": "3.240", "timeouts": "3",
+                          "zero_after_failed_read": "1"})
+    assert line == ("driver timing: 9000 samples, 8000 commands answered (latency p50 0.910 ms, "
+                    "p99 3.240 ms, 2.5 % later than a period), 3 command timeouts (zero "
+                    "torque), 1 zero torques after a failed read")
+    assert "0 commands answered (latency p50 - ms, p99 - ms, - % later" in driver_timing({})

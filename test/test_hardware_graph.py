@@ -204,6 +204,27 @@ def _apexes(out: subprocess.CompletedProcess) -> list[float]:
             if ln.startswith("hop ")]
 
 
+STARVED_LATENCY = 3e-3  # s: a chain whose median sample -> command latency is three 1 kHz periods
+
+
+def _starvation(out: subprocess.CompletedProcess, emulator_log: str) -> str | None:
+    """How the host starved the realtime chain in a swap run, or None where it did not: the
+    driver's median sample -> command latency over STARVED_LATENCY (``./hopper run`` prints the
+    driver's timing at the end; quiet runs here answered in 0.9-1.9 ms). The emulated board's
+    stalls (turns of its loop more than 10 ms apart) are said beside it: they are the host's
+    or the board's own catching up, which a real board does not have."""
+    import re
+
+    timing = re.search(r"latency p50 ([0-9.]+) ms", out.stdout)
+    if not timing or float(timing.group(1)) * 1e-3 <= STARVED_LATENCY:
+        return None
+    why = f"the driver's median sample -> command latency {timing.group(1)} ms"
+    stalls = re.search(r"'loop_stalls': (\d+), 'loop_stalled_ms': (\d+)", emulator_log)
+    if stalls:
+        why += f"; the board's loop stalled {stalls.group(1)} times, {stalls.group(2)} ms in all"
+    return why
+
+
 def _steadiness(apexes: list[float]) -> tuple[float, int]:
     """(median apex of the last 10 hops, how many of them are within 10 mm of it)."""
     last = sorted(apexes[-10:])
@@ -229,13 +250,24 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
     steady apex over the same 20 s. The board runs in real time beside the driver, so a loaded
     host moves its physics: beside two busy loops one run's late torques took 11 % off its
     apex. A run off by more than 10 % is retried as a disturbed one, and the last try may be
-    off by up to 15 %."""
+    off by up to 15 %.
+
+    A run the host starved (:func:`_starvation`, measured in the run itself) says nothing
+    about the swap: late torques do negative work and the hops die out. Where every failed try
+    was starved, the test is skipped with the figures; a try that failed unstarved is judged
+    as it is. On this machine in a slow state (median latencies 3.6-7.7 ms against 1.6-1.9 ms
+    documented) ASCII runs came 1-44 % short of the simulator's apex; at 10.9 ms the hops fell
+    59 % short, and at 15-21 ms (two cores two-thirds taken by a higher-priority load) they
+    died out to 0 mm as in a loaded CI run."""
     params, a_sim = swap_params
     kind, firmware = transport.split("-")
     # CAN gets one try more: its chain (the board's 1 ms cycles over udp_multicast, all in
     # Python) keeps about 1.5 of 2 cores busy, and quiet runs have needed two retries
     # (docs/limitations.md); every try is held to the same bounds
     tries = 4 if kind == "can" else 3
+    tried: list[str] = []  # why each failed try failed
+    runs: list[subprocess.CompletedProcess] = []
+    judged: int | None = None
     for attempt in range(tries):
         # up to two retries (each said in the run's summary; every run's output is kept in its
         # try folder, the first in the failure message): a host that starves the driver for
@@ -255,6 +287,7 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
         finally:
             _stop(emu)
         (tmp_path / f"try{attempt}" / "run.log").write_text(hw.stdout + hw.stderr)
+        runs.append(hw)
         if attempt == 0:
             first = hw.stdout
         # the launcher prints the driver's state every 2 s: disarmed *after* armed is the case
@@ -277,18 +310,34 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
         off = abs(a_hw - a_sim) > 0.10 * a_sim
         if not (disarmed or few or steady < 8 or low or off):
             break
+        why = ("the driver was disarmed after arming" if disarmed
+               else f"{len(apexes)} hops, fewer than 30" if few
+               else f"{steady} of the last 10 hops within 10 mm of their median"
+               if steady < 8 else f"hops of {a_hw:.4f} m, under half the simulator's"
+               if low else f"median apex {a_hw:.4f} m, {a_hw / a_sim - 1:+.1%} off the "
+               "simulator's")
+        starved = _starvation(hw, (tmp_path / f"try{attempt}" / "emulator.log").read_text())
+        if starved:
+            why += f", with the host starving the chain ({starved})"
+        else:
+            judged = attempt  # the latest failed try that says something about the swap
+        tried.append(f"try {attempt + 1}: {why}")
         if attempt < tries - 1:  # said in the run's summary, so that a retry is never silent
             import warnings
 
-            why = ("the driver was disarmed after arming" if disarmed
-                   else f"{len(apexes)} hops, fewer than 30" if few
-                   else f"{steady} of the last 10 hops within 10 mm of their median"
-                   if steady < 8 else f"hops of {a_hw:.4f} m, under half the simulator's"
-                   if low else f"median apex {a_hw:.4f} m, {a_hw / a_sim - 1:+.1%} off the "
-                   "simulator's")
             warnings.warn(f"swap run ({transport}), try {attempt + 1}: {why}; retrying "
                           f"(output: {tmp_path / f'try{attempt}' / 'run.log'})", stacklevel=1)
+    else:
+        if judged is None:
+            pytest.skip(f"swap ({transport}): the host starved the realtime chain in every "
+                        f"try, so its hops say nothing about the swap: {'; '.join(tried)}")
+        if judged != attempt:  # the last unstarved failure is the one that counts
+            hw = runs[judged]
+            apexes = _apexes(hw)
+            a_hw, steady = _steadiness(apexes)
+            attempt = judged
     assert hw.returncode == 0, hw.stdout + hw.stderr
+    assert "driver timing: " in hw.stdout, hw.stdout  # what the starvation is measured by
     assert len(apexes) >= 30 and steady >= 8, (hw.stdout, first)  # hops, and steadily
     assert abs(a_hw - a_sim) <= 0.15 * a_sim, (a_hw, a_sim)
     emu_log = (tmp_path / f"try{attempt}" / "emulator.log").read_text()

@@ -297,6 +297,7 @@ class _Listener:
         self.finished = False
         self.last_hop_at = 0.0  # monotonic time of the newest hop summary
         self.driver_state = None
+        self.driver_values: dict[str, str] = {}  # the driver's newest report
         self.armed_at: float | None = None  # monotonic time of the driver's first arming
         self.told_unarmed = False
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 10)
@@ -311,6 +312,7 @@ class _Listener:
         for st in m.status:
             if st.name == "hopper/driver":  # hardware: time is the wall clock
                 vals = {kv.key: kv.value for kv in st.values}
+                self.driver_values = vals
                 self.driver_state = vals.get("state", "?")
                 since = vals.get("armed_for", "")
                 if since and self.armed_at is None:  # the driver's own count, not this report's
@@ -359,6 +361,8 @@ class _Listener:
         kind = "simulated" if args.plant == "sim" else "on the hardware"
         print(f"hopper run: {self.now:.2f} s {kind} in {time.monotonic() - start:.1f} s wall",
               flush=True)
+        if self.driver_values:
+            print(driver_timing(self.driver_values), flush=True)
         return None
 
     def _hardware_time(self, args, start: float) -> float:
@@ -410,6 +414,21 @@ def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int]:
                       file=sys.stderr)
                 codes[name] = 0
     return codes
+
+
+def driver_timing(vals: dict[str, str]) -> str:
+    """The driver's timing over the run, from its newest /diagnostics report: how its samples
+    were answered (the sample -> command latency, and the share later than a control period)
+    and how often it ran out of fresh commands. A chain that kept its period answers nearly
+    every sample within it; a host that starved the chain shows here before in the hops."""
+    answered = int(vals.get("commands_answered", "0"))
+    late = int(vals.get("commands_later_than_period", "0"))
+    share = f"{100.0 * late / answered:.1f}" if answered else "-"
+    return (f"driver timing: {vals.get('samples', '0')} samples, {answered} commands answered "
+            f"(latency p50 {vals.get('latency_p50_ms', '-')} ms, p99 "
+            f"{vals.get('latency_p99_ms', '-')} ms, {share} % later than a period), "
+            f"{vals.get('timeouts', '0')} command timeouts (zero torque), "
+            f"{vals.get('zero_after_failed_read', '0')} zero torques after a failed read")
 
 
 def _report(rows: list, l0: float) -> None:

@@ -154,8 +154,11 @@ class Device:
         # the body is held at the drop height until the motor axis first closes its loop (the
         # operator lets go once the leg is armed), so every run starts with the same drop
         self.held = True
+        # loop_stalls: turns of the emulator's loop more than its STALL apart (the host did not
+        # run this process, or its own catching up took that long; a board's MCU never
+        # stalls), and their total time
         self.counts = {"lines": 0, "bad_checksum": 0, "torque_commands": 0,
-                       "watchdog_expired": 0}
+                       "watchdog_expired": 0, "loop_stalls": 0, "loop_stalled_ms": 0}
 
     # physics ------------------------------------------------------------------------------------
     def torque_output(self) -> float:
@@ -232,6 +235,8 @@ class Device:
         deadlines on by that much, so that a stall of the host is not blamed on the driver."""
         for a in self.axes:
             a.feed_deadline += stall
+        self.counts["loop_stalls"] += 1
+        self.counts["loop_stalled_ms"] += round(stall * 1e3)
 
     def _control_tick(self, now: float) -> None:
         """The control tick's checks (main.cpp:410-420): an enabled watchdog whose counter ran

@@ -194,6 +194,8 @@ def test_a_stall_of_the_emulator_inside_a_batch_of_lines_is_not_blamed_on_the_dr
     ask(dev, "c 0 0", clock.now())  # the feed that was waiting behind it
     assert ask(dev, "r axis0.current_state", clock.now(), False) == b"8\r\n"
     assert dev.counts["watchdog_expired"] == 0
+    # the stall is counted, once, with its length; the 0.5 ms turns are not
+    assert (dev.counts["loop_stalls"], dev.counts["loop_stalled_ms"]) == (1, 124)
     for _ in range(300):  # now the driver is gone: the loop keeps turning, nobody feeds
         fake.t += 0.0005
         dev.advance(clock.now())

@@ -257,8 +257,9 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
     was starved, the test is skipped with the figures; a try that failed unstarved is judged
     as it is. On this machine in a slow state (median latencies 3.6-7.7 ms against 1.6-1.9 ms
     documented) ASCII runs came 1-44 % short of the simulator's apex; at 10.9 ms the hops fell
-    59 % short, and at 15-21 ms (two cores two-thirds taken by a higher-priority load) they
-    died out to 0 mm as in a loaded CI run."""
+    59 % short, and at 15-21 ms (a higher-priority load on both cores, busy half to two
+    thirds of the time) they died out to 0 mm as in a loaded CI run. Quiet, on the same
+    machine, a run at 1 ms of every 2 of that load once still came within 12 %."""
     params, a_sim = swap_params
     kind, firmware = transport.split("-")
     # CAN gets one try more: its chain (the board's 1 ms cycles over udp_multicast, all in

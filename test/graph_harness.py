@@ -222,3 +222,13 @@ def run_cli(args: list[str], timeout: float = 400.0) -> subprocess.CompletedProc
 # (another test, CI's neighbours) cannot starve it, as it cannot starve a real board (where
 # SCHED_FIFO is refused the emulator says so and runs on).
 EMULATED_BOARD = ("--rt-priority", "20")
+
+
+def board_stalls(emulator_log: str) -> tuple[int, int] | None:
+    """The emulated board's ``loop_stalls`` and ``loop_stalled_ms`` from its closing counts
+    (turns of its loop more than 10 ms apart: the host did not run it, or its own catching up
+    took that long), or None where the log has no counts."""
+    import re
+
+    found = re.search(r"'loop_stalls': (\d+), 'loop_stalled_ms': (\d+)", emulator_log)
+    return (int(found.group(1)), int(found.group(2))) if found else None

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from graph_harness import EMULATED_BOARD, REALTIME, Graph, run_cli
+from graph_harness import EMULATED_BOARD, REALTIME, Graph, board_stalls, run_cli
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from hopper_hw import odrive_ascii as oa
@@ -219,9 +219,9 @@ def _starvation(out: subprocess.CompletedProcess, emulator_log: str) -> str | No
     if not timing or float(timing.group(1)) * 1e-3 <= STARVED_LATENCY:
         return None
     why = f"the driver's median sample -> command latency {timing.group(1)} ms"
-    stalls = re.search(r"'loop_stalls': (\d+), 'loop_stalled_ms': (\d+)", emulator_log)
+    stalls = board_stalls(emulator_log)
     if stalls:
-        why += f"; the board's loop stalled {stalls.group(1)} times, {stalls.group(2)} ms in all"
+        why += f"; the board's loop stalled {stalls[0]} times, {stalls[1]} ms in all"
     return why
 
 

@@ -2,7 +2,6 @@
 simulator with non-default friction and damping, and the hardware driver with the emulator."""
 
 import csv
-import re
 import subprocess
 import sys
 import time
@@ -11,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from graph_harness import EMULATED_BOARD, REALTIME, run_cli
+from graph_harness import EMULATED_BOARD, REALTIME, board_stalls, run_cli
 
 TRUE = {"F_p": 3.5, "F_z": 2.5, "F_a": 1.0, "c": 8.0}  # none of them Table 1's
 
@@ -118,13 +117,12 @@ def test_identify_works_unchanged_on_a_hardware_driver_bag(tmp_path):
         tmp.mkdir()
         bag, emu_log = _record_hardware_bag(tmp, cfg)
         rms_mm, line = _replay_error(bag, cfg, tmp / "c")
-        stalls = re.search(r"'loop_stalls': (\d+), 'loop_stalled_ms': (\d+)", emu_log)
+        stalls = board_stalls(emu_log)
         assert stalls, emu_log
-        stalled = int(stalls.group(2)) * 1e-3
-        if rms_mm < 1.6 or stalled < STALLED:
+        if rms_mm < 1.6 or stalls[1] * 1e-3 < STALLED:
             break
         tried.append(f"try {attempt + 1}: {line.strip()}, the board's loop stalled "
-                     f"{stalls.group(1)} times, {stalls.group(2)} ms in all")
+                     f"{stalls[0]} times, {stalls[1]} ms in all")
     out = tmp_path / "hw.yaml"
     res = run_cli(["identify", str(bag), "--max-hops", "3", "--out", str(out)], timeout=600)
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]

@@ -1,10 +1,16 @@
 """Identification benchmark: the README's case (an 8 s simulator run with F_p 3.5, F_z 2.5,
 F_a 1.0, c 8.0, fitted from Table 1's values, 4 hops), made in-process the way the plant node
-records it, fitted by the batch path (`identify`: every Jacobian's replays one batch on the
-compiled engine) and by the stepwise path it replaced (`identify(stepwise=True)`: each hop
-replayed on the single-run simulator, the hops over as many local processes as the engine has
-threads, as ``./hopper identify`` did), in interleaved rounds of the same run. Prints the
-medians, the ratio against the target and whether the estimates agree.
+records it, fitted in interleaved rounds of the same run by
+
+- the batch path (`identify`: every Jacobian's replays one batch on the compiled engine);
+- the stepwise path on the same solver (`identify(stepwise=True)`: each hop replayed on the
+  single-run simulator, the hops over as many local processes as the engine has threads):
+  the same fit evaluated the old way, which must give the same estimates;
+- the path before (the stepwise replays, and the solver's LSMR steps with SciPy's damping
+  term, ``TR_OPTIONS = {}``), which is what ``./hopper identify`` did before the batch.
+
+Prints the medians, the ratios (the target is against the path before), the estimates'
+differences, each fit's residual and how many of its passes ran out of evaluations.
 
 Run: python bench/bench_identify.py [rounds]
 """
@@ -21,6 +27,7 @@ import numba
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "hopper_ident" / "test"))
 from ident_synth import make_run
 
+import hopper_ident.identify as ident
 from hopper_ident.identify import DEFAULT_FIT, identify
 from hopper_ident.replay import from_run
 from hopper_sim.params import HopperParams
@@ -35,28 +42,41 @@ def main() -> None:
     rec = from_run(run, "bench")
     threads = numba.get_num_threads()
     identify(rec, HopperParams(), DEFAULT_FIT, max_hops=3)  # compile, or load the engine
-    times: dict[str, list[float]] = {"batch": [], f"stepwise, {threads} processes": []}
+    solver = dict(ident.TR_OPTIONS)
+    paths = {"batch": (False, solver), f"stepwise, {threads} processes": (True, solver),
+             f"before (stepwise, damped LSMR), {threads} processes": (True, {})}
+    times: dict[str, list[float]] = {name: [] for name in paths}
     fits = {}
     for _ in range(rounds):
-        for name in times:
+        for name, (stepwise, options) in paths.items():
+            ident.TR_OPTIONS = options
             t0 = time.perf_counter()
             fits[name] = identify(rec, HopperParams(), DEFAULT_FIT, max_hops=4,
-                                  stepwise=name != "batch", workers=threads)
+                                  stepwise=stepwise, workers=threads)
             times[name].append(time.perf_counter() - t0)
+    ident.TR_OPTIONS = solver
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"identification of {', '.join(DEFAULT_FIT)} from an 8 s run, 4 hops, {rounds} "
           "interleaved rounds; medians:")
     for name, v in times.items():
+        f = fits[name]
         print(f"  {name}: {med[name]:.2f} s (rounds: {', '.join(f'{x:.2f}' for x in v)}; "
-              f"{fits[name].evaluations} model evaluations)")
-    slow = [k for k in times if k != "batch"][0]
-    ratio = med[slow] / med["batch"]
-    verdict = "met" if ratio >= TARGET else f"NOT met (by {TARGET / ratio:.2f}x)"
-    print(f"  batch vs {slow}: {ratio:.1f}x; target {TARGET:.0f}x: {verdict}")
-    a, b = fits["batch"].estimate, fits[slow].estimate
-    worst = max(abs(a[k] - b[k]) / abs(b[k]) for k in a)
-    print(f"  estimates: {', '.join(f'{k} {v:.6g}' for k, v in a.items())}; largest relative "
-          f"difference between the paths {worst:.1e}")
+              f"{f.evaluations} model evaluations; residual RMS z {f.rms_after[0] * 1e6:.5f} um, "
+              f"p {f.rms_after[1] * 1e6:.5f} um; "
+              f"{f.exhausted} of 2 passes out of evaluations)")
+    same, before = list(paths)[1:]
+    for name in (before, same):
+        ratio = med[name] / med["batch"]
+        verdict = ("" if name != before else "; target " + (
+            f"{TARGET:.0f}x: met" if ratio >= TARGET else
+            f"{TARGET:.0f}x: NOT met (by {TARGET / ratio:.2f}x)"))
+        print(f"  batch vs {name}: {ratio:.1f}x{verdict}")
+    a = fits["batch"].estimate
+    print(f"  estimates: {', '.join(f'{k} {v:.6g}' for k, v in a.items())}")
+    for name in (same, before):
+        b = fits[name].estimate
+        worst = max(abs(a[k] - b[k]) / abs(b[k]) for k in a)
+        print(f"  largest relative difference from {name}: {worst:.1e}")
 
 
 if __name__ == "__main__":

@@ -103,7 +103,7 @@ def _compare(args: argparse.Namespace, default_config) -> int:
 def _identify(args: argparse.Namespace, default_config) -> int:
     from hopper_bag.repair import BagError
     from hopper_ident.analysis import AnalysisError
-    from hopper_ident.identify import IdentifyError, check_names, identify
+    from hopper_ident.identify import MAX_NFEV, IdentifyError, check_names, identify
     from hopper_ident.report import before_after_figure, write_yaml
 
     try:
@@ -151,6 +151,10 @@ def _identify(args: argparse.Namespace, default_config) -> int:
             print("  " + ", ".join(f"{n} {v:.4g}" for n, v in begin.items())
                   + f": {rz * 1e3:.4f} mm, {rp * 1e3:.5f} mm"
                   + ("  <- kept" if (rz, rp) == fit.rms_after else ""))
+    if fit.exhausted:
+        print(f"note: {fit.exhausted} of the kept fit's 2 passes stopped at {MAX_NFEV} "
+              "evaluations before the solver's tolerances held: the estimates may not be at "
+              "the minimum yet")
     for n, why in fit.not_identifiable.items():
         print(f"not identifiable from this run: {n}: {why}")
     (zb, pb), (za, pa) = fit.rms_before, fit.rms_after

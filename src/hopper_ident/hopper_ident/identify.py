@@ -57,6 +57,11 @@ MISS = 1.0         # m: residual of a sample the model could not replay (refused
 DIFF_STEP = 1e-7    # relative finite-difference step of the Jacobians
 DIFF_FLOOR = float(np.sqrt(np.finfo(float).eps))  # of max(1, |x|): where DIFF_STEP vanishes
 MAX_NFEV = 40       # iterations of each least-squares pass
+# LSMR steps without SciPy's damping term: the Jacobian has full rank (a parameter that does
+# not act is flagged, not fitted away), and the damping shortened every step along the valley
+# that trades stance friction against damping, so that a fit ran out of evaluations before
+# its tolerances held
+TR_OPTIONS = {"regularize": False}
 STARTS = 3          # fits at most: from the given values, then from screened others
 MAX_STARTS = 16
 SCREEN = 32         # other starting points screened by one replay each
@@ -254,6 +259,9 @@ class FitResult:
     correlation_time: float = 1.0  # samples: the residuals' (the intervals are widened by it)
     # every fit made: its start and its z and p residual RMS [m] (the first: the given values)
     tried: list[tuple[dict[str, float], tuple[float, float]]] = field(default_factory=list)
+    # of the kept fit's two joint passes, those that ran out of evaluations (MAX_NFEV) before
+    # the solver's tolerances held
+    exhausted: int = 0
 
 
 def identify(rec: Recording, base: HopperParams, names: tuple[str, ...] = DEFAULT_FIT,
@@ -356,7 +364,7 @@ def _identify(rec: Recording, base: HopperParams, names: tuple[str, ...], worker
         ev.sigma = np.array(NOMINAL_SIGMA)
         rms_before = channel_rms(fun(theta0))
         opts = dict(bounds=(lo, hi), x_scale=scale, method="trf", xtol=1e-8, ftol=1e-8,
-                    gtol=1e-8, max_nfev=MAX_NFEV)
+                    gtol=1e-8, max_nfev=MAX_NFEV, tr_options=dict(TR_OPTIONS))
         # first the hops' initial states alone (the local fits leave velocity errors that the
         # shared parameters would otherwise bend to absorb), then everything together
         head = theta0[:ng]
@@ -368,13 +376,14 @@ def _identify(rec: Recording, base: HopperParams, names: tuple[str, ...], worker
             "x_scale": scale[ng:], "max_nfev": 10})
         theta0 = np.concatenate([head, states.x])
         full = _Jacobian(fun, rows_of, lo, hi, many)
-        sol = least_squares(full.fun, theta0, jac=full, **opts)
+        first = least_squares(full.fun, theta0, jac=full, **opts)
         # second pass: weights from each channel's own residual scatter
-        ev.sigma = np.maximum(np.array(channel_rms(sol.fun)), 1e-8)
+        ev.sigma = np.maximum(np.array(channel_rms(first.fun)), 1e-8)
         full = _Jacobian(fun, rows_of, lo, hi, many)
-        sol = least_squares(full.fun, sol.x, jac=full, **opts)
-        return _summarise(sol, ev, theta0, lo, scale, rms_before, channel_rms(sol.fun),
-                          calls[0]), sol.x
+        sol = least_squares(full.fun, first.x, jac=full, **opts)
+        fit = _summarise(sol, ev, theta0, lo, scale, rms_before, channel_rms(sol.fun), calls[0])
+        fit.exhausted = sum(s.status == 0 for s in (first, sol))  # out of evaluations
+        return fit, sol.x
 
     try:
         fits = [fit_from(theta0)]

@@ -30,6 +30,17 @@ def test_friction_and_damping_are_recovered_from_quantised_sensors(fit):
     assert fit.rms_after[0] < 3e-5 and fit.rms_after[1] < 1e-6
     assert fit.rms_before[0] > 30 * fit.rms_after[0]
     assert fit.lag == 0
+    assert fit.exhausted == 0  # both passes stopped on the solver's tolerances
+
+
+def test_a_fit_that_runs_out_of_evaluations_says_so(monkeypatch):
+    import hopper_ident.identify as ident
+
+    run, _ = make_run(TRUE, 2.4)
+    monkeypatch.setattr(ident, "MAX_NFEV", 3)
+    res = identify(from_run(run, "synthetic"), HopperParams(), ("F_p", "c"), max_hops=3,
+                   starts=1)
+    assert res.exhausted == 2
 
 
 def test_the_identified_yaml_loads_as_a_configuration(fit, tmp_path):

@@ -67,10 +67,11 @@ def main() -> None:
     same, before = list(paths)[1:]
     for name in (before, same):
         ratio = med[name] / med["batch"]
-        verdict = ("" if name != before else "; target " + (
-            f"{TARGET:.0f}x: met" if ratio >= TARGET else
-            f"{TARGET:.0f}x: NOT met (by {TARGET / ratio:.2f}x)"))
-        print(f"  batch vs {name}: {ratio:.1f}x{verdict}")
+        line = f"  batch vs {name}: {ratio:.1f}x"
+        if name == before:  # the target is against the path before
+            line += f"; target {TARGET:.0f}x: " + (
+                "met" if ratio >= TARGET else f"NOT met (by {TARGET / ratio:.2f}x)")
+        print(line)
     a = fits["batch"].estimate
     print(f"  estimates: {', '.join(f'{k} {v:.6g}' for k, v in a.items())}")
     for name in (same, before):

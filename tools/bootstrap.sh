@@ -25,7 +25,8 @@ if [ "$(cat .venv/.hopper-requirements 2>/dev/null)" != "$req_hash" ]; then
     :
   else
     [ -z "$uv_pin" ] || log "uv did not install the lock (log/pip-install.txt): pip installs it"
-    .venv/bin/python -m pip install --disable-pip-version-check -r requirements.lock \
+    grep -vE '^uv==' requirements.lock > log/requirements-pip.txt  # the rest of the lock
+    .venv/bin/python -m pip install --disable-pip-version-check -r log/requirements-pip.txt \
       >>log/pip-install.txt 2>&1 || { grep -E '^ERROR' log/pip-install.txt >&2 || tail -n 20 log/pip-install.txt >&2
         log "pip install failed (full log: log/pip-install.txt)"; exit 1; }
   fi

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK
+from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, STACK_SIGNAL, STACK_WAIT
 
 # A test whose graph runs on wall-clock time (the hardware driver against its emulated board,
 # the realtime plant). ``./hopper test`` runs the others on pytest-xdist, then these in one
@@ -108,6 +108,11 @@ class Graph:
             try:
                 proc.popen.wait(timeout)
             except subprocess.TimeoutExpired:
+                proc.popen.send_signal(STACK_SIGNAL)  # where it was stuck, into its log
+                try:
+                    proc.popen.wait(STACK_WAIT)
+                except subprocess.TimeoutExpired:
+                    pass
                 proc.popen.kill()
                 proc.popen.wait()
         proc.returncode = proc.popen.returncode

@@ -388,14 +388,23 @@ class _Listener:
         self.rclpy.try_shutdown()
 
 
-def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int]:
+def _stop(procs: dict[str, subprocess.Popen], grace: float | None = None) -> dict[str, int]:
     """SIGINT to every node and wait; the recorder first: it takes what is still on its way
     while the writers live to repair a lost sample (hopper_bag.drain), then the others. A node
-    still there after its grace is killed (exit -9, a failure); one whose middleware hung at
-    exit ends itself (hopper_runtime.node.EXIT_STUCK), which is said but is no failure of the
-    run: whether its last messages reached the bag, the bag tells."""
-    from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, EXIT_STUCK_AFTER
+    still there after its grace (``grace``, default hopper_runtime.node.EXIT_GRACE) is sent
+    STACK_SIGNAL, which writes where each of its threads is into its log, then killed (exit
+    -9, a failure); one whose middleware hung at exit ends itself
+    (hopper_runtime.node.EXIT_STUCK), which is said but is no failure of the run: whether its
+    last messages reached the bag, the bag tells."""
+    from hopper_runtime.node import (
+        EXIT_GRACE,
+        EXIT_STUCK,
+        EXIT_STUCK_AFTER,
+        STACK_SIGNAL,
+        STACK_WAIT,
+    )
 
+    grace = EXIT_GRACE if grace is None else grace
     codes = {}
     for group in ([n for n in procs if n == "recorder"], [n for n in procs if n != "recorder"]):
         for name in group:
@@ -403,10 +412,18 @@ def _stop(procs: dict[str, subprocess.Popen]) -> dict[str, int]:
                 procs[name].send_signal(signal.SIGINT)
         for name in group:
             try:  # the recorder: 30 s more for its drain_limit (10 s by default)
-                procs[name].wait(timeout=EXIT_GRACE + (30 if name == "recorder" else 0))
+                procs[name].wait(timeout=grace + (30 if name == "recorder" else 0))
             except subprocess.TimeoutExpired:
+                procs[name].send_signal(STACK_SIGNAL)
+                try:
+                    procs[name].wait(timeout=STACK_WAIT)
+                except subprocess.TimeoutExpired:
+                    pass
                 procs[name].kill()
                 procs[name].wait()
+                print(f"hopper run: node '{name}' had not ended {grace:g} s after SIGINT and was "
+                      "killed; its log ends with where each of its threads was",
+                      file=sys.stderr)
             codes[name] = procs[name].returncode
             if codes[name] == EXIT_STUCK:
                 print(f"hopper run: node '{name}' hung in the middleware at exit and ended "

@@ -170,6 +170,10 @@ ON_EXIT_LIMIT = 2.0  # s, the longest a node's on_exit may take (the plant's wai
 # a process that has not ended this long after SIGINT is stuck where nothing ends it: the
 # longest on_exit, the exit's own limit, a margin
 EXIT_GRACE = ON_EXIT_LIMIT + EXIT_STUCK_AFTER + 10.0
+# this signal writes every thread's stack into the node's log (faulthandler: also while a hung
+# C call holds the interpreter's lock); a launcher sends it before it kills a stuck node
+STACK_SIGNAL = signal.SIGUSR1
+STACK_WAIT = 1.0  # s, for the stacks to be written before the kill
 
 
 def deliver(nodes: list, limit: float) -> list[str]:
@@ -207,7 +211,9 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     (:func:`apply_cpus`). ``on_exit()``, if a node has it, runs before the nodes are destroyed,
     in the order of ``factories`` (the recorder, last, finishes its bag there). Nodes that list
     ``hot_subscriptions`` are served by :class:`hopper_runtime.loop.HotLoop`, which also
-    delivers the hot path's bytes between composed nodes in the process."""
+    delivers the hot path's bytes between composed nodes in the process. :data:`STACK_SIGNAL`
+    writes every thread's stack into the log."""
+    import faulthandler
     import gc
 
     import rclpy
@@ -220,6 +226,7 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
+    faulthandler.register(STACK_SIGNAL, all_threads=True)
     nodes: list = []
     try:
         for factory in factories:

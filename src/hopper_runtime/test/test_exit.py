@@ -84,24 +84,70 @@ def test_a_teardown_that_does_not_hang_exits_zero_without_a_dump():
 
 def _child(on_sigint: str) -> subprocess.Popen:
     proc = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
-        import signal, sys, time
+        import faulthandler, signal, sys, time
+        faulthandler.register({rn.STACK_SIGNAL.value}, all_threads=True)  # as spin_nodes does
         signal.signal(signal.SIGINT, {on_sigint})
         print("up", flush=True)
-        time.sleep(120)
-    """)], stdout=subprocess.PIPE, text=True)
+        def waiting_forever():
+            time.sleep(120)
+        waiting_forever()
+    """)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert proc.stdout.readline().strip() == "up"
     return proc
 
 
-def test_the_launcher_says_a_stuck_teardown_and_fails_a_node_that_never_stops(monkeypatch,
-                                                                               capsys):
+def test_the_launcher_says_a_stuck_teardown_and_fails_a_node_that_never_stops(capsys):
     from hopper_bringup.launcher import _stop
 
-    monkeypatch.setattr(rn, "EXIT_GRACE", 3.0)
     procs = {"recorder": _child("lambda *a: sys.exit(0)"),
              "plant": _child("lambda *a: signal.alarm(1)"),  # ends as a hung teardown does
              "controller": _child("signal.SIG_IGN")}  # never stops
-    codes = _stop(procs)
+    codes = _stop(procs, grace=3.0)
     assert codes == {"recorder": 0, "plant": 0, "controller": -signal.SIGKILL}
     err = capsys.readouterr().err
-    assert "'plant' hung in the middleware at exit" in err and "'controller'" not in err
+    assert "'plant' hung in the middleware at exit" in err
+    assert "'plant' had not ended" not in err and "'recorder'" not in err
+    # the node that never stopped was asked for its stacks before the kill: its log says
+    # where it waited
+    assert "node 'controller' had not ended 3 s after SIGINT and was killed" in err, err
+    out = procs["controller"].stdout.read()
+    assert "Current thread" in out and "waiting_forever" in out, out
+    assert "waiting_forever" not in procs["plant"].stdout.read()
+
+
+def test_a_node_writes_its_threads_stacks_on_the_stack_signal_and_keeps_running():
+    # a node stuck in a callback: C code that holds the interpreter's lock, so that SIGINT's
+    # flag is never looked at; the stack signal still gets every thread's stack out
+    env = dict(os.environ, ROS_DOMAIN_ID="228", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    code = textwrap.dedent("""
+        import ctypes
+        from rclpy.node import Node
+        import hopper_runtime.node as rn
+
+        class Stuck(Node):
+            def __init__(self):
+                super().__init__("stuck_in_a_callback")
+                self.create_timer(0.2, self.stuck_callback)
+                print("built", flush=True)
+
+            def stuck_callback(self):
+                print("stuck", flush=True)
+                ctypes.PyDLL(None).sleep(60)
+
+        rn.spin_nodes([Stuck])
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        lines = []
+        while (line := proc.stdout.readline()) and line.strip() != "stuck":
+            lines.append(line)
+        assert line, "".join(lines)
+        time.sleep(0.3)
+        proc.send_signal(rn.STACK_SIGNAL)
+        time.sleep(rn.STACK_WAIT)
+        assert proc.poll() is None  # the dump does not end it
+    finally:
+        proc.kill()
+    out, _ = proc.communicate(timeout=30)
+    assert "stuck_callback" in out and "spin_nodes" in out, out

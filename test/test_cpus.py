@@ -144,11 +144,16 @@ def test_auto_gives_a_realtime_chain_sched_fifo_and_lockstep_none(tmp_path):
     assert set(_priorities(node_specs(rt, "paper", 1, cpus="none")).values()) == {None}
 
 
-def _policies(pid: int) -> set[int]:
-    return {os.sched_getscheduler(int(tid)) for tid in os.listdir(f"/proc/{pid}/task")}
+def _policies(pid: int) -> dict[str, set[int]]:
+    """Scheduling policies of the process's threads, by thread name."""
+    out: dict[str, set[int]] = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        name = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
+        out.setdefault(name, set()).add(os.sched_getscheduler(int(tid)))
+    return out
 
 
-def test_a_nodes_rt_priority_puts_all_its_threads_on_sched_fifo():
+def test_a_nodes_rt_priority_puts_its_threads_on_sched_fifo_but_the_dds_async_writer():
     from hopper_bringup.config import default_config
 
     try:
@@ -163,7 +168,12 @@ def test_a_nodes_rt_priority_puts_all_its_threads_on_sched_fifo():
                     "--params-file", str(extra))
         _wait_for_log(p, "SCHED_FIFO priority")
         assert "SCHED_FIFO priority 7" in p.stderr()
-        assert _policies(p.popen.pid) == {os.SCHED_FIFO}
+        policies = _policies(p.popen.pid)
+        asyn = {n for n in policies if n.startswith("dds.asyn")}
+        assert asyn, f"no Fast DDS asynchronous writer thread among {sorted(policies)}"
+        # the one that can spin stays on the normal scheduler, where it starves nothing
+        assert all(policies[n] == {os.SCHED_OTHER} for n in asyn), policies
+        assert all(v == {os.SCHED_FIFO} for n, v in policies.items() if n not in asyn), policies
         bad = g.start("hopper_control", "controller", "--params-file", str(default_config()),
                       "-p", "rt_priority:=100", expect=2)
         assert bad.popen.wait(timeout=60) == 2

@@ -142,8 +142,9 @@ def apply_cpus(node, pin: bool = True) -> bool:
 
 def apply_rt_priority(node, apply: bool = True) -> bool:
     """The ``rt_priority`` parameter every hopper node has: with 1-99, every thread of the
-    process runs SCHED_FIFO at that priority (threads started later inherit it), so that a
-    1 kHz realtime loop is not put behind the machine's other work. Refused (no permission,
+    process but Fast DDS's asynchronous writer (:data:`hopper_runtime.sched.NOT_FIFO`) runs
+    SCHED_FIFO at that priority (threads started later inherit it), so that a 1 kHz realtime
+    loop is not put behind the machine's other work. Refused (no permission,
     no real-time scheduling): said in the log, and the node runs on as it is."""
     prio = declare(node, "rt_priority", 0, "SCHED_FIFO priority of this node's process "
                    "(1-99; 0 = the normal scheduler)")

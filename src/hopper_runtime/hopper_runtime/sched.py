@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable
+from pathlib import Path
 
 
 def parse_cpus(text: str, name: str = "cpus") -> set[int] | None:
@@ -51,10 +52,29 @@ def pin_process(cpus: set[int]) -> None:
             pass
 
 
+# threads left on the normal scheduler: Fast DDS's asynchronous writer thread (resends of the
+# reliable writers, late joiners; the graph's own messages are published synchronously by the
+# publishing thread). It can spin: on this machine it took a whole CPU for minutes in both the
+# estimator and the controller of a CAN run (rmw_fastrtps issue 666 reports a busy loop in its
+# flow controller), and at SCHED_FIFO that starved its process's main thread, which then
+# neither served the chain nor took SIGINT
+NOT_FIFO = ("dds.asyn",)
+
+
+def thread_name(tid: int | str) -> str:
+    try:
+        return Path(f"/proc/self/task/{tid}/comm").read_text().strip()
+    except OSError:
+        return ""
+
+
 def fifo_process(prio: int) -> None:
     """Every thread of this process on SCHED_FIFO at ``prio`` (1-99; threads started later
-    inherit it). Raises OSError (PermissionError) where real-time scheduling is refused."""
+    inherit it), but those named in :data:`NOT_FIFO`. Raises OSError (PermissionError) where
+    real-time scheduling is refused."""
     for tid in os.listdir("/proc/self/task"):
+        if thread_name(tid).startswith(NOT_FIFO):
+            continue
         try:
             os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(prio))
         except ProcessLookupError:  # the thread ended meanwhile

@@ -47,7 +47,7 @@ if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
       --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$root/.venv/bin/python" \
       >log/colcon-build.txt 2>&1 ) || { mkdir -p log; tail -n 40 log/colcon-build.txt >&2;
         log "colcon build failed (full log: log/colcon-build.txt)"; exit 1; }
-  log "compiling the simulation engine (once per build, about a minute)"
+  log "compiling the simulation engine (once per build, 1-2 minutes)"
   # the single-run and the batch entry points, one process each (two cores: half the wait)
   # shellcheck disable=SC1091
   ( source .venv/bin/activate; set +u; source install/setup.bash; set -u

@@ -48,14 +48,20 @@ HUNG = textwrap.dedent("""
 """)
 
 
-def _run(mode: str) -> tuple[int, str, float]:
-    env = dict(os.environ, ROS_DOMAIN_ID="229", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc = subprocess.Popen([sys.executable, "-c", HUNG, mode], env=env, text=True,
+def _start(code: str, marker: str, *args: str, domain: int) -> subprocess.Popen:
+    """The node process of ``code``, once it has printed the line ``marker``."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc = subprocess.Popen([sys.executable, "-c", code, *args], env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     before = []
-    while (line := proc.stdout.readline()) and line.strip() != "built":
+    while (line := proc.stdout.readline()) and line.strip() != marker:
         before.append(line)
     assert line, "".join(before)
+    return proc
+
+
+def _run(mode: str) -> tuple[int, str, float]:
+    proc = _start(HUNG, "built", mode, domain=229)
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     start = time.monotonic()
@@ -118,7 +124,6 @@ def test_the_launcher_says_a_stuck_teardown_and_fails_a_node_that_never_stops(ca
 def test_a_node_writes_its_threads_stacks_on_the_stack_signal_and_keeps_running():
     # a node stuck in a callback: C code that holds the interpreter's lock, so that SIGINT's
     # flag is never looked at; the stack signal still gets every thread's stack out
-    env = dict(os.environ, ROS_DOMAIN_ID="228", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     code = textwrap.dedent("""
         import ctypes
         from rclpy.node import Node
@@ -136,13 +141,8 @@ def test_a_node_writes_its_threads_stacks_on_the_stack_signal_and_keeps_running(
 
         rn.spin_nodes([Stuck])
     """)
-    proc = subprocess.Popen([sys.executable, "-c", code], env=env, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc = _start(code, "stuck", domain=228)
     try:
-        lines = []
-        while (line := proc.stdout.readline()) and line.strip() != "stuck":
-            lines.append(line)
-        assert line, "".join(lines)
         time.sleep(0.3)
         proc.send_signal(rn.STACK_SIGNAL)
         time.sleep(rn.STACK_WAIT)

@@ -422,8 +422,8 @@ def _stop(procs: dict[str, subprocess.Popen], grace: float | None = None) -> dic
                 procs[name].kill()
                 procs[name].wait()
                 print(f"hopper run: node '{name}' had not ended {grace:g} s after SIGINT and was "
-                      "killed; its log ends with where each of its threads was",
-                      file=sys.stderr)
+                      "killed; it was asked for its threads' stacks first (at the end of its "
+                      "log, unless none of its threads got to run)", file=sys.stderr)
             codes[name] = procs[name].returncode
             if codes[name] == EXIT_STUCK:
                 print(f"hopper run: node '{name}' hung in the middleware at exit and ended "

@@ -62,6 +62,7 @@ NOT_FIFO = ("dds.asyn",)
 
 
 def thread_name(tid: int | str) -> str:
+    """The name of this process's thread ``tid`` ('' if it has ended)."""
     try:
         return Path(f"/proc/self/task/{tid}/comm").read_text().strip()
     except OSError:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, STACK_SIGNAL, STACK_WAIT
+from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, kill_with_stacks
 
 # A test whose graph runs on wall-clock time (the hardware driver against its emulated board,
 # the realtime plant). ``./hopper test`` runs the others on pytest-xdist, then these in one
@@ -108,13 +108,7 @@ class Graph:
             try:
                 proc.popen.wait(timeout)
             except subprocess.TimeoutExpired:
-                proc.popen.send_signal(STACK_SIGNAL)  # where it was stuck, into its log
-                try:
-                    proc.popen.wait(STACK_WAIT)
-                except subprocess.TimeoutExpired:
-                    pass
-                proc.popen.kill()
-                proc.popen.wait()
+                kill_with_stacks(proc.popen)  # where it was stuck, into its log
         proc.returncode = proc.popen.returncode
         return proc.returncode
 

@@ -16,7 +16,7 @@ req_hash="$(sha256sum requirements.lock | cut -d' ' -f1)"
 if [ "$(cat .venv/.hopper-requirements 2>/dev/null)" != "$req_hash" ]; then
   log "installing pinned packages (requirements.lock)"
   mkdir -p log
-  # uv (its pin in the lock) fetches and installs the wheels in parallel: about 25 s here,
+  # uv (its pin in the lock) fetches and installs the wheels in parallel: about 30 s here,
   # where pip took over 2 minutes; pip installs the lock wherever uv cannot be had or fails
   uv_pin="$(grep -E '^uv==' requirements.lock || true)"
   if [ -n "$uv_pin" ] && .venv/bin/python -m pip install --disable-pip-version-check -q \

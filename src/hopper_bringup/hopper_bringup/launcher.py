@@ -396,13 +396,7 @@ def _stop(procs: dict[str, subprocess.Popen], grace: float | None = None) -> dic
     -9, a failure); one whose middleware hung at exit ends itself
     (hopper_runtime.node.EXIT_STUCK), which is said but is no failure of the run: whether its
     last messages reached the bag, the bag tells."""
-    from hopper_runtime.node import (
-        EXIT_GRACE,
-        EXIT_STUCK,
-        EXIT_STUCK_AFTER,
-        STACK_SIGNAL,
-        STACK_WAIT,
-    )
+    from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, EXIT_STUCK_AFTER, kill_with_stacks
 
     grace = EXIT_GRACE if grace is None else grace
     codes = {}
@@ -414,13 +408,7 @@ def _stop(procs: dict[str, subprocess.Popen], grace: float | None = None) -> dic
             try:  # the recorder: 30 s more for its drain_limit (10 s by default)
                 procs[name].wait(timeout=grace + (30 if name == "recorder" else 0))
             except subprocess.TimeoutExpired:
-                procs[name].send_signal(STACK_SIGNAL)
-                try:
-                    procs[name].wait(timeout=STACK_WAIT)
-                except subprocess.TimeoutExpired:
-                    pass
-                procs[name].kill()
-                procs[name].wait()
+                kill_with_stacks(procs[name])
                 print(f"hopper run: node '{name}' had not ended {grace:g} s after SIGINT and was "
                       "killed; it was asked for its threads' stacks first (at the end of its "
                       "log, unless none of its threads got to run)", file=sys.stderr)

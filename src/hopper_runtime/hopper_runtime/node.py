@@ -177,6 +177,21 @@ STACK_SIGNAL = signal.SIGUSR1
 STACK_WAIT = 1.0  # s, for the stacks to be written before the kill
 
 
+def kill_with_stacks(proc) -> None:
+    """Ask the child ``proc`` (a ``subprocess.Popen`` of a node) for its threads' stacks
+    (:data:`STACK_SIGNAL`), give it :data:`STACK_WAIT` to write them, then SIGKILL it and reap
+    it."""
+    import subprocess
+
+    proc.send_signal(STACK_SIGNAL)
+    try:
+        proc.wait(timeout=STACK_WAIT)
+    except subprocess.TimeoutExpired:
+        pass
+    proc.kill()
+    proc.wait()
+
+
 def deliver(nodes: list, limit: float) -> list[str]:
     """Wait, at most ``limit`` s in all, until every reader of the nodes' reliable writers has
     acknowledged what they published; return the topics still waiting. A reliable writer that

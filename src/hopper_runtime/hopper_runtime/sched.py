@@ -55,8 +55,8 @@ def pin_process(cpus: set[int]) -> None:
 # threads left on the normal scheduler: Fast DDS's asynchronous writer thread (resends of the
 # reliable writers, late joiners; the graph's own messages are published synchronously by the
 # publishing thread). It can spin: on this machine it took a whole CPU for minutes in both the
-# estimator and the controller of a CAN run (rmw_fastrtps issue 666 reports a busy loop in its
-# flow controller), and at SCHED_FIFO that starved its process's main thread, which then
+# estimator and the controller of a CAN run (a busy loop in its flow controller has been
+# reported to rmw_fastrtps), and at SCHED_FIFO that starved its process's main thread, which then
 # neither served the chain nor took SIGINT
 NOT_FIFO = ("dds.asyn",)
 

@@ -209,10 +209,19 @@ def run_cli(args: list[str], timeout: float = 400.0) -> subprocess.CompletedProc
     """``hopper <args>`` as a user runs it, on a domain of its own (``run`` gets ``--domain``)."""
     domain = unique_domain()
     extra = ["--domain", str(domain)] if args[:1] == ["run"] else []
+    cmd = [sys.executable, "-m", "hopper_bringup.cli", *args, *extra]
     try:
-        return subprocess.run([sys.executable, "-m", "hopper_bringup.cli", *args, *extra],
-                              capture_output=True, text=True, timeout=timeout,
-                              env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+        try:
+            out, err = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:  # its stacks, then the kill (its nodes end with it)
+            kill_with_stacks(proc)
+            out, err = proc.communicate()
+            raise AssertionError(f"hopper {' '.join(args)} had not ended after {timeout:g} s; "
+                                 f"its output, then its threads' stacks:\n...{out[-3000:]}\n"
+                                 f"...{err[-6000:]}") from None
+        return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
     finally:
         Path(f"/tmp/hopper-domain-{domain}.lock").unlink(missing_ok=True)
 

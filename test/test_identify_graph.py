@@ -85,6 +85,21 @@ def _record_hardware_bag(tmp: Path, cfg: Path) -> tuple[Path, str]:
     return bag, (tmp / "emulator.log").read_text()
 
 
+def _driver_count(bag: Path, key: str) -> int:
+    """The hardware driver's count ``key`` in its last /diagnostics report in ``bag``."""
+    from mcap_ros2.reader import read_ros2_messages
+
+    from hopper_bag.repair import find_mcap
+
+    last = None
+    for m in read_ros2_messages(str(find_mcap(bag)), topics=["/diagnostics"]):
+        for st in m.ros_msg.status:
+            if st.name == "hopper/driver":
+                last = {kv.key: kv.value for kv in st.values}
+    assert last is not None, f"{bag}: no report of the driver"
+    return int(last[key])
+
+
 def _replay_error(bag: Path, cfg: Path, out: Path) -> tuple[float, str]:
     """``./hopper compare`` of ``bag`` on its own model: the body height's RMS error [mm]
     with the hops restarted at every apex, and the line that says it."""
@@ -134,10 +149,14 @@ def test_identify_works_unchanged_on_a_hardware_driver_bag(tmp_path):
     for name in TRUE:  # estimated, or left as it was with the reason in the file
         flagged = "NOT IDENTIFIABLE" in notes[name]
         assert flagged == (fitted[name] == base[name]), (name, notes[name], fitted[name])
-    # every write recorded through the run, in order. Realtime: their number follows the load
-    # (a quiet 4 s run: 2,220 writes for 2,512 samples; beside two busy loops: 1,971 for 2,157)
+    # every write recorded, in order: at least as many as the driver had counted at its last
+    # report in the bag (1 Hz). Realtime: their number follows the load (a quiet 4 s run: 2,220
+    # writes for 2,512 samples; beside two busy loops: 1,971 for 2,157; fewer than 702 for
+    # 2,807 in a loaded CI run)
     run = load(bag)
-    assert run.applied is not None and len(run.applied) > 0.25 * len(run.t), len(run.t)
+    counted = _driver_count(bag, "torques_written")
+    assert counted > 0 and run.applied is not None and len(run.applied) >= counted, \
+        (counted, None if run.applied is None else len(run.applied), len(run.t))
     # on the samples' clock: a write answers a sample, though the recorder may have matched
     # the sensor stream a little after the write stream (beside two busy loops the first
     # write came 2 ms before the first sample recorded); a clock mix-up is off by far more

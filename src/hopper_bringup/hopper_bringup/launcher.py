@@ -201,6 +201,7 @@ def run(args: argparse.Namespace) -> int:
     from hopper_sim.params import params_from_yaml
 
     l0 = params_from_yaml(cfg, "plant").l0  # the configured robot's leg length
+    from hopper_runtime.node import PARENT_ENV
     from hopper_runtime.sched import parse_cpus, pin_process
 
     try:
@@ -233,7 +234,10 @@ def run(args: argparse.Namespace) -> int:
                                    args.port, args.arm, args.cpus, args.compose, args.view,
                                    hardware):
         log = open(logdir / f"{name}.log", "wb")
-        procs[name] = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
+        # a session of its own (a Ctrl-C in the terminal reaches this process only, which
+        # stops the nodes in order), and it ends with this process however this one ends
+        procs[name] = subprocess.Popen(cmd, env={**env, PARENT_ENV: str(os.getpid())},
+                                       stdout=log, stderr=subprocess.STDOUT,
                                        start_new_session=True)
     if other_cpus:  # the launcher's own node off the control chain's CPU (only now: the nodes
         pin_process(parse_cpus(other_cpus))  # inherit the mask of the process that starts them)
@@ -252,22 +256,28 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("\nhopper run: interrupted", flush=True)
     finally:
-        listener.close()
         codes = _stop(procs)
+        closed = listener.close()
     for name, code in codes.items():
         if code not in (0, -signal.SIGINT) and failed is None:
             failed = name
     _report(rows, l0)
+    rc = 0
     if failed:
         tail = (logdir / f"{failed}.log").read_text(errors="replace").strip().splitlines()[-8:]
         print(f"hopper run: node '{failed}' failed (exit {codes.get(failed)}); last lines:\n  "
               + "\n  ".join(tail), file=sys.stderr)
-        return 1
-    return 0
+        rc = 1
+    if not closed:  # the interpreter's own exit would wait for the hung middleware call
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
 
 
 ARM_WAIT = 30.0  # s a hardware run with --arm waits for the driver to arm before its clock runs
 LATE_MATCH = 5.0  # s the launcher waits at the end for a summary writer it has not matched
+CLOSE_LIMIT = 5.0  # s the launcher's own node may take to close
 
 
 class _Listener:
@@ -358,6 +368,8 @@ class _Listener:
                 self.last_hop_at = now
             if now - self.last_hop_at >= quiet and (self.rows or now >= matched_by):
                 break
+            if now >= matched_by + LATE_MATCH:  # hops that keep coming (a leg still armed)
+                break
         kind = "simulated" if args.plant == "sim" else "on the hardware"
         print(f"hopper run: {self.now:.2f} s {kind} in {time.monotonic() - start:.1f} s wall",
               flush=True)
@@ -383,9 +395,29 @@ class _Listener:
                   f"({self.driver_state}); the duration runs from now", file=sys.stderr)
         return now - start - ARM_WAIT
 
-    def close(self) -> None:
-        self.node.destroy_node()
-        self.rclpy.try_shutdown()
+    def close(self) -> bool:
+        """Destroy the node and shut its context down, at most CLOSE_LIMIT s (the nodes have
+        ended by now): should the middleware hang in there, as it was seen to in a node at
+        exit, say so and return False, and the process ends without waiting for it. Where the
+        hung call holds the interpreter's lock, faulthandler writes the stacks and ends the
+        process (exit 1) a little later."""
+        import faulthandler
+        import threading
+
+        def close() -> None:
+            self.node.destroy_node()
+            self.rclpy.try_shutdown()
+
+        faulthandler.dump_traceback_later(CLOSE_LIMIT + 5.0, exit=True)
+        closing = threading.Thread(target=close, name="close", daemon=True)
+        closing.start()
+        closing.join(CLOSE_LIMIT)
+        faulthandler.cancel_dump_traceback_later()
+        if closing.is_alive():
+            print(f"hopper run: the launcher's own node had not closed after {CLOSE_LIMIT:g} s "
+                  "(the middleware); ending without it", file=sys.stderr, flush=True)
+            return False
+        return True
 
 
 def _stop(procs: dict[str, subprocess.Popen], grace: float | None = None) -> dict[str, int]:

@@ -76,7 +76,7 @@ class LegDriver:
     counts: dict = field(default_factory=lambda: {
         "samples": 0, "reads_failed": 0, "zero_after_failed_read": 0, "link_lost": 0,
         "connects": 0, "timeouts": 0, "stale_stamp": 0, "device_disarmed": 0,
-        "foreign_publishers": 0, "refused_publishers": 0})
+        "foreign_publishers": 0, "refused_publishers": 0, "torques_written": 0})
     wall_ns: Callable[[], int] = time.time_ns  # the clock the sample stamps are on
 
     def __post_init__(self) -> None:
@@ -124,7 +124,12 @@ class LegDriver:
         """Write a torque to the device and note when it was written (for the node to
         publish: a replay of the run switches the torque there)."""
         self.device.set_torque(tau)
+        self._written(tau)
+
+    def _written(self, tau: float) -> None:
+        """Note a torque the device now acts on: when, and how many in all."""
         self.sent.append((self.wall_ns(), tau))
+        self.counts["torques_written"] += 1
 
     # connection ---------------------------------------------------------------------------------
     def connect(self, now: float) -> bool:
@@ -311,7 +316,7 @@ class LegDriver:
             try:
                 self.device.disarm()
                 if was:
-                    self.sent.append((self.wall_ns(), 0.0))  # idle: no torque from here
+                    self._written(0.0)  # idle: no torque from here
             except (LinkError, oa.ProtocolError) as exc:
                 self._notice("error", f"disarm: {exc}")
 

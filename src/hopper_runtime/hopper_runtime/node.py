@@ -7,6 +7,7 @@ helpers give the control chain's liveliness lease."""
 
 from __future__ import annotations
 
+import os
 import signal
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
@@ -177,6 +178,31 @@ STACK_SIGNAL = signal.SIGUSR1
 STACK_WAIT = 1.0  # s, for the stacks to be written before the kill
 
 
+# a launcher sets this to its pid in the environment of the nodes it starts: each then ends as
+# on SIGTERM when the launcher dies, however it dies (:func:`stop_with_parent`)
+PARENT_ENV = "HOPPER_STOP_WITH"
+
+
+def stop_with_parent(stop: list[int]) -> bool:
+    """Where :data:`PARENT_ENV` names this process's parent, have the kernel send SIGTERM when
+    the parent dies (Linux ``prctl(PR_SET_PDEATHSIG)``; also for a SIGKILL, which the parent
+    cannot pass on), so that a killed launcher leaves no node running: the driver disarms, the
+    recorder closes its bag. A parent already gone appends to ``stop`` at once. Return whether
+    the request was made. The variable is taken out of the environment: what the node starts
+    does not inherit it."""
+    import ctypes
+
+    pid = os.environ.pop(PARENT_ENV, "")
+    if not pid:
+        return False
+    pr_set_pdeathsig = 1  # linux/prctl.h
+    if ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0):
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG)")
+    if os.getppid() != int(pid):  # the parent died before the request
+        stop.append(1)
+    return True
+
+
 def kill_with_stacks(proc) -> None:
     """Ask the child ``proc`` (a ``subprocess.Popen`` of a node) for its threads' stacks
     (:data:`STACK_SIGNAL`), give it :data:`STACK_WAIT` to write them, then SIGKILL it and reap
@@ -228,7 +254,8 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     in the order of ``factories`` (the recorder, last, finishes its bag there). Nodes that list
     ``hot_subscriptions`` are served by :class:`hopper_runtime.loop.HotLoop`, which also
     delivers the hot path's bytes between composed nodes in the process. :data:`STACK_SIGNAL`
-    writes every thread's stack into the log."""
+    writes every thread's stack into the log. A node started by a launcher ends with it
+    (:func:`stop_with_parent`)."""
     import faulthandler
     import gc
 
@@ -242,6 +269,7 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
+    stop_with_parent(stop)
     faulthandler.register(STACK_SIGNAL, all_threads=True)
     nodes: list = []
     try:

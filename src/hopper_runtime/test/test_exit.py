@@ -151,3 +151,55 @@ def test_a_node_writes_its_threads_stacks_on_the_stack_signal_and_keeps_running(
         proc.kill()
     out, _ = proc.communicate(timeout=30)
     assert "stuck_callback" in out and "spin_nodes" in out, out
+
+
+def _orphaned_node(tmp_path, stop_with_parent: bool) -> tuple[int, object]:
+    """A node (HUNG's, with a teardown that does not hang) started by a parent process that is
+    then SIGKILLed, as a test's timeout or the OOM killer ends a launcher: the node's pid and
+    its log."""
+    log = tmp_path / "node.log"
+    parent = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import os, subprocess, sys, time
+        env = dict(os.environ, ROS_DOMAIN_ID="227", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        if {stop_with_parent}:
+            env[{rn.PARENT_ENV!r}] = str(os.getpid())
+        node = subprocess.Popen([sys.executable, "-c", {HUNG!r}, "none"], env=env,
+                                stdout=open({str(log)!r}, "w"), stderr=subprocess.STDOUT)
+        print(node.pid, flush=True)
+        time.sleep(120)
+    """)], stdout=subprocess.PIPE, text=True)
+    pid = int(parent.stdout.readline())
+    end = time.monotonic() + 60
+    while "built" not in log.read_text() and time.monotonic() < end:
+        time.sleep(0.05)
+    assert "built" in log.read_text(), log.read_text()
+    parent.kill()
+    parent.wait()
+    return pid, log
+
+
+def _gone(pid: int, within: float) -> bool:
+    end = time.monotonic() + within
+    while time.monotonic() < end:
+        if not os.path.exists(f"/proc/{pid}") or \
+                open(f"/proc/{pid}/stat").read().split(")")[1].split()[0] == "Z":
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_a_node_ends_cleanly_when_its_launcher_is_killed(tmp_path):
+    pid, log = _orphaned_node(tmp_path, stop_with_parent=True)
+    assert _gone(pid, rn.EXIT_GRACE), log.read_text()
+    out = log.read_text()
+    # as after SIGINT: its on_exit ran (the driver disarms there) and the teardown finished
+    assert "on_exit ran" in out and "exited normally" in out, out
+
+
+def test_without_the_launchers_pid_a_node_outlives_its_killed_parent(tmp_path):
+    pid, log = _orphaned_node(tmp_path, stop_with_parent=False)
+    try:
+        assert not _gone(pid, 3.0), log.read_text()
+    finally:
+        os.kill(pid, signal.SIGINT)
+    assert _gone(pid, rn.EXIT_GRACE) and "exited normally" in log.read_text()

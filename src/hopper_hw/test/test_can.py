@@ -2,6 +2,7 @@
 the driver against the board over python-can's in-process ``virtual`` bus."""
 
 import itertools
+import math
 import struct
 import threading
 import time
@@ -310,13 +311,17 @@ def test_after_a_late_driver_every_device_cycle_is_still_read_in_order(served):
     while dev.read() is not None:  # up to now
         pass
     skipped = dev.counts["estimates_skipped"]
+    start = time.monotonic()
     time.sleep(0.006)
     stamps = []
     while dev.pending():
         r = dev.read()
         assert r is not None
         stamps.append(r.stamp_ns)
+    held = time.monotonic() - start
     assert len(stamps) >= 3, stamps
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)  # in order, each once
-    # none skipped but for a cycle that waited past 20 ms (a loaded host held this thread)
-    assert dev.counts["estimates_skipped"] - skipped <= 1
+    # none skipped but a cycle that waited past STALE_ESTIMATE: where a loaded host held this
+    # thread longer than that (beside two busy loops: 2 skipped), one per millisecond beyond
+    late = max(0.0, held - dev.STALE_ESTIMATE)
+    assert dev.counts["estimates_skipped"] - skipped <= 1 + math.ceil(late / 0.001), held

@@ -196,3 +196,63 @@ def test_the_driver_timing_line_gives_the_latency_and_the_share_of_late_answers(
                     "p99 3.240 ms, 2.5 % later than a period), 3 command timeouts (zero "
                     "torque), 1 zero torques after a failed read")
     assert "0 commands answered (latency p50 - ms, p99 - ms, - % later" in driver_timing({})
+
+
+SPINS = """
+import ctypes, os, sys, threading, time
+import numpy as np
+from hopper_runtime.sched import fifo_process
+
+fifo_process(5, lambda text: print("said:", text, flush=True))
+n, rest = int(sys.argv[1]), float(sys.argv[2])
+data = np.random.default_rng(0).random(n)
+
+def spinner():  # sorts (in C, without the interpreter's lock: no wait for it), rests, again
+    ctypes.CDLL(None).prctl(15, b"spinner", 0, 0, 0)  # PR_SET_NAME: the name /proc gives
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        np.sort(data, kind="heapsort")
+        time.sleep(rest)
+
+th = threading.Thread(target=spinner, name="spinner")
+th.start()
+while th.is_alive():
+    time.sleep(0.2)
+print("policy", os.sched_getscheduler(0), flush=True)
+"""
+
+
+def _spins(n: int, rest: float) -> tuple[int, str]:
+    """SPINS with a sort of ``n`` numbers between rests of ``rest`` s: its exit code and
+    output."""
+    import subprocess
+    import sys
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except PermissionError:
+        pytest.skip("this machine refuses SCHED_FIFO (the node then says so and runs on)")
+    res = subprocess.run([sys.executable, "-c", SPINS, str(n), str(rest)], text=True,
+                         capture_output=True, timeout=60)
+    return res.returncode, res.stdout + res.stderr
+
+
+@pytest.mark.realtime  # a thread spins at SCHED_FIFO for a second: not beside other tests
+def test_a_thread_spinning_at_sched_fifo_puts_its_process_back_on_the_normal_scheduler():
+    from hopper_runtime.sched import RT_SPIN_LIMIT
+
+    code, out = _spins(20_000_000, 0.0)  # a sort of 1-2 s, without a pause
+    # said, naming the spinning thread first, and the process ran on (not killed at the hard
+    # limit), its threads on the normal scheduler
+    assert code == 0, out
+    assert f"said: a thread ran {RT_SPIN_LIMIT:g} s at SCHED_FIFO without blocking" in out, out
+    assert "the busiest first: spinner" in out, out
+    assert f"policy {os.SCHED_OTHER}" in out, out
+
+
+@pytest.mark.realtime
+def test_a_sched_fifo_thread_that_blocks_now_and_then_stays_on_sched_fifo():
+    code, out = _spins(200_000, 0.001)  # 2 s of work, in sorts of 15-30 ms
+    assert code == 0, out
+    assert "said:" not in out and f"policy {os.SCHED_FIFO}" in out, out

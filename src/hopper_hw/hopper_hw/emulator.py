@@ -183,7 +183,7 @@ def realtime(args: argparse.Namespace) -> list[int]:
         from hopper_runtime.sched import fifo_process
 
         try:
-            fifo_process(args.rt_priority)
+            fifo_process(args.rt_priority, lambda text: print(f"emulator: {text}", flush=True))
             print(f"emulator: SCHED_FIFO priority {args.rt_priority}", flush=True)
         except OSError as exc:
             print(f"emulator: SCHED_FIFO refused ({exc}); normal scheduler", flush=True)

@@ -145,8 +145,9 @@ def apply_rt_priority(node, apply: bool = True) -> bool:
     """The ``rt_priority`` parameter every hopper node has: with 1-99, every thread of the
     process but Fast DDS's asynchronous writer (:data:`hopper_runtime.sched.NOT_FIFO`) runs
     SCHED_FIFO at that priority (threads started later inherit it), so that a 1 kHz realtime
-    loop is not put behind the machine's other work. Refused (no permission,
-    no real-time scheduling): said in the log, and the node runs on as it is."""
+    loop is not put behind the machine's other work; a thread that spins there puts the
+    process back on the normal scheduler, said in the log (:func:`fifo_process`). Refused (no
+    permission, no real-time scheduling): said in the log, and the node runs on as it is."""
     prio = declare(node, "rt_priority", 0, "SCHED_FIFO priority of this node's process "
                    "(1-99; 0 = the normal scheduler)")
     if not 0 <= prio <= 99:
@@ -154,7 +155,7 @@ def apply_rt_priority(node, apply: bool = True) -> bool:
     if prio == 0 or not apply:
         return False
     try:
-        fifo_process(prio)
+        fifo_process(prio, node.get_logger().error)
     except OSError as exc:
         node.get_logger().warning(f"rt_priority = {prio}: SCHED_FIFO refused ({exc}); "
                                   "running with the normal scheduler")

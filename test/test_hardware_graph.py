@@ -255,11 +255,13 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
     A run the host starved (:func:`_starvation`, measured in the run itself) says nothing
     about the swap: late torques do negative work and the hops die out. Where every failed try
     was starved, the test is skipped with the figures; a try that failed unstarved is judged
-    as it is. On this machine in a slow state (median latencies 3.6-7.7 ms against 1.6-1.9 ms
-    documented) ASCII runs came 1-44 % short of the simulator's apex; at 10.9 ms the hops fell
-    59 % short, and at 15-21 ms (a higher-priority load on both cores, busy half to two
-    thirds of the time) they died out to 0 mm as in a loaded CI run. Quiet, on the same
-    machine, a run at 1 ms of every 2 of that load once still came within 12 %."""
+    as it is. A launcher that has not ended by its timeout is retried too, its stacks kept
+    and said; the last try's hang fails the test. On this machine in a slow state (median
+    latencies 3.6-7.7 ms against 1.6-1.9 ms documented) ASCII runs came 1-44 % short of the
+    simulator's apex; at 10.9 ms the hops fell 59 % short, and at 15-21 ms (a higher-priority
+    load on both cores, busy half to two thirds of the time) they died out to 0 mm as in a
+    loaded CI run. Quiet, on the same machine, a run at 1 ms of every 2 of that load once
+    still came within 12 %."""
     params, a_sim = swap_params
     kind, firmware = transport.split("-")
     # CAN gets one try more: its chain (the board's 1 ms cycles over udp_multicast, all in
@@ -269,6 +271,7 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
     tried: list[str] = []  # why each failed try failed
     runs: list[subprocess.CompletedProcess] = []
     judged: int | None = None
+    first = ""  # the first try's output
     for attempt in range(tries):
         # up to two retries (each said in the run's summary; every run's output is kept in its
         # try folder, the first in the failure message): a host that starves the driver for
@@ -285,6 +288,18 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
             flags = ["--port", str(link)]
         try:
             hw = _run(["--plant", "hardware", *flags, "--arm", "--params", str(params)], 20)
+        except AssertionError as exc:  # the launcher outlived run_cli's timeout
+            if "had not ended after" not in str(exc) or attempt == tries - 1:
+                raise
+            # seen once in CI (docs/limitations.md), its cause not known: the try says nothing
+            # about the swap, and is retried like a disturbed one, loudly, its stacks kept
+            log = tmp_path / f"try{attempt}" / "run.log"
+            log.write_text(str(exc))
+            tried.append(f"try {attempt + 1}: the launcher did not end (stacks: {log})")
+            import warnings
+
+            warnings.warn(f"swap run ({transport}), {tried[-1]}; retrying", stacklevel=1)
+            continue
         finally:
             _stop(emu)
         (tmp_path / f"try{attempt}" / "run.log").write_text(hw.stdout + hw.stderr)

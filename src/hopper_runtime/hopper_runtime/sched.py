@@ -114,6 +114,7 @@ def fifo_process(prio: int, say: Callable[[str], None] | None = None) -> None:
     import resource
     import signal
     import sys
+    import threading
 
     def spun(_sig, _frame) -> None:
         names = normal_process()
@@ -122,8 +123,6 @@ def fifo_process(prio: int, say: Callable[[str], None] | None = None) -> None:
                 f"a thread ran {RT_SPIN_LIMIT:g} s at SCHED_FIFO without blocking: the process "
                 f"is back on the normal scheduler, so that it cannot starve the host (its "
                 f"threads on SCHED_FIFO, the busiest first: {', '.join(names)})")
-
-    import threading
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGXCPU, spun)

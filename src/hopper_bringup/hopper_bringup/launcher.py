@@ -234,8 +234,8 @@ def run(args: argparse.Namespace) -> int:
                                    args.port, args.arm, args.cpus, args.compose, args.view,
                                    hardware):
         log = open(logdir / f"{name}.log", "wb")
-        # a session of its own (a Ctrl-C in the terminal reaches this process only, which
-        # stops the nodes in order), and it ends with this process however this one ends
+        # detached from the terminal (a Ctrl-C there reaches this process only, which stops
+        # the nodes in order), and it ends with this process however this one ends
         procs[name] = subprocess.Popen(cmd, env={**env, PARENT_ENV: str(os.getpid())},
                                        stdout=log, stderr=subprocess.STDOUT,
                                        start_new_session=True)

@@ -205,6 +205,10 @@ class Graph:
         return codes
 
 
+class LauncherHung(AssertionError):
+    """``hopper`` had not ended by its timeout; the message holds its output and stacks."""
+
+
 def run_cli(args: list[str], timeout: float = 400.0) -> subprocess.CompletedProcess:
     """``hopper <args>`` as a user runs it, on a domain of its own (``run`` gets ``--domain``)."""
     domain = unique_domain()
@@ -218,7 +222,7 @@ def run_cli(args: list[str], timeout: float = 400.0) -> subprocess.CompletedProc
         except subprocess.TimeoutExpired:  # its stacks, then the kill (its nodes end with it)
             kill_with_stacks(proc)
             out, err = proc.communicate()
-            raise AssertionError(f"hopper {' '.join(args)} had not ended after {timeout:g} s; "
+            raise LauncherHung(f"hopper {' '.join(args)} had not ended after {timeout:g} s; "
                                  f"its output, then its threads' stacks:\n...{out[-3000:]}\n"
                                  f"...{err[-6000:]}") from None
         return subprocess.CompletedProcess(cmd, proc.returncode, out, err)

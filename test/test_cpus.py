@@ -144,6 +144,15 @@ def test_auto_gives_a_realtime_chain_sched_fifo_and_lockstep_none(tmp_path):
     assert set(_priorities(node_specs(rt, "paper", 1, cpus="none")).values()) == {None}
 
 
+def _needs_sched_fifo() -> None:
+    """Skip where this machine refuses SCHED_FIFO (a node then says so and runs on)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except PermissionError:
+        pytest.skip("this machine refuses SCHED_FIFO (the node then says so and runs on)")
+
+
 def _policies(pid: int) -> dict[str, set[int]]:
     """Scheduling policies of the process's threads, by thread name."""
     out: dict[str, set[int]] = {}
@@ -156,11 +165,7 @@ def _policies(pid: int) -> dict[str, set[int]]:
 def test_a_nodes_rt_priority_puts_its_threads_on_sched_fifo_but_the_dds_async_writer():
     from hopper_bringup.config import default_config
 
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except PermissionError:
-        pytest.skip("this machine refuses SCHED_FIFO (the node then says so and runs on)")
+    _needs_sched_fifo()
     g = Graph(Path(tempfile.mkdtemp(prefix="hopper-rt-")))
     try:
         extra = write_overrides(g.tmp, {"estimator": {"rt_priority": 7}})
@@ -228,11 +233,7 @@ def _spins(n: int, rest: float) -> tuple[int, str]:
     import subprocess
     import sys
 
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except PermissionError:
-        pytest.skip("this machine refuses SCHED_FIFO (the node then says so and runs on)")
+    _needs_sched_fifo()
     res = subprocess.run([sys.executable, "-c", SPINS, str(n), str(rest)], text=True,
                          capture_output=True, timeout=60)
     return res.returncode, res.stdout + res.stderr

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from graph_harness import EMULATED_BOARD, REALTIME, Graph, board_stalls, run_cli
+from graph_harness import EMULATED_BOARD, REALTIME, Graph, LauncherHung, board_stalls, run_cli
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from hopper_hw import odrive_ascii as oa
@@ -288,8 +288,8 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
             flags = ["--port", str(link)]
         try:
             hw = _run(["--plant", "hardware", *flags, "--arm", "--params", str(params)], 20)
-        except AssertionError as exc:  # the launcher outlived run_cli's timeout
-            if "had not ended after" not in str(exc) or attempt == tries - 1:
+        except LauncherHung as exc:
+            if attempt == tries - 1:
                 raise
             # seen once in CI (docs/limitations.md), its cause not known: the try says nothing
             # about the swap, and is retried like a disturbed one, loudly, its stacks kept

@@ -209,12 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import faulthandler
+    from hopper_runtime.node import stacks_on_signal
 
-    from hopper_runtime.node import STACK_SIGNAL
-
-    # as in the nodes: a ``hopper`` that seems stuck writes every thread's stack on this signal
-    faulthandler.register(STACK_SIGNAL, all_threads=True)
+    stacks_on_signal()  # as in the nodes: a ``hopper`` that seems stuck can be asked where
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -179,6 +179,14 @@ STACK_SIGNAL = signal.SIGUSR1
 STACK_WAIT = 1.0  # s, for the stacks to be written before the kill
 
 
+def stacks_on_signal() -> None:
+    """From now on :data:`STACK_SIGNAL` writes every thread's stack to stderr, the process
+    running on (what a node's main and ``./hopper`` do at their start)."""
+    import faulthandler
+
+    faulthandler.register(STACK_SIGNAL, all_threads=True)
+
+
 # a launcher sets this to its pid in the environment of the nodes it starts: each then ends as
 # on SIGTERM when the launcher dies, however it dies (:func:`stop_with_parent`)
 PARENT_ENV = "HOPPER_STOP_WITH"
@@ -257,7 +265,6 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     delivers the hot path's bytes between composed nodes in the process. :data:`STACK_SIGNAL`
     writes every thread's stack into the log. A node started by a launcher ends with it
     (:func:`stop_with_parent`)."""
-    import faulthandler
     import gc
 
     import rclpy
@@ -271,7 +278,7 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
     stop_with_parent(stop)
-    faulthandler.register(STACK_SIGNAL, all_threads=True)
+    stacks_on_signal()
     nodes: list = []
     try:
         for factory in factories:

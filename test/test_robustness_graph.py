@@ -142,8 +142,11 @@ def test_controller_killed_mid_stance_then_restarted(tmp_path):
         # the plant waits for the dead controller until its liveliness lease expires (the
         # process is gone; its writers stay in the graph a while), then runs on at zero torque
         assert g.spin_until(lambda: _t(sensors[-1]) > t_kill + 0.06, timeout=30)
+        # the lease, the plant's look, and this process's own lag in seeing the degraded
+        # samples: 7.6 s once, with the rest of the suite on the other core (a plant that fell
+        # back on the participant's lease, 20 s in Fast DDS, would still fail)
         degraded_after = time.monotonic() - wall_kill
-        assert degraded_after < LEASE + 2.0, degraded_after  # the lease, and the plant's look
+        assert degraded_after < 2 * LEASE, degraded_after
         t_last = max(_t(c) for c in commands)  # the last sample the controller answered
         assert t_last >= t_kill - 0.005, (t_last, t_kill)
         before = _apexes(truth, t_kill - 1.0, t_kill)

@@ -29,8 +29,10 @@ def _config(tmp: Path) -> Path:
 def sim_bag(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("ident")
     bag = tmp / "sim"
+    # composed (one process starts sooner): a lockstep run records the same streams as with
+    # separate processes (test_exact_lockstep_graph), and what is tested here is the bag
     res = run_cli(["run", "--params", str(_config(tmp)), "--duration", "4", "--record",
-                   str(bag), "--wall-limit", "200"])
+                   str(bag), "--wall-limit", "200", "--compose"])
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     return bag
 
@@ -188,7 +190,7 @@ def test_identify_says_what_a_bag_lacks(tmp_path):
 
 def test_identify_refuses_a_run_too_short_to_fit(tmp_path):
     bag = tmp_path / "short"
-    res = run_cli(["run", "--duration", "1.0", "--record", str(bag)])
+    res = run_cli(["run", "--duration", "1.0", "--record", str(bag), "--compose"])
     assert res.returncode == 0, res.stderr[-2000:]
     res = run_cli(["identify", str(bag)])
     assert res.returncode == 2 and "needs at least 3" in res.stderr, res.stderr

@@ -12,7 +12,12 @@ records it, fitted in interleaved rounds of the same run by
 Prints the medians, the ratios (the target is against the path before), the estimates'
 differences, each fit's residual and how many of its passes ran out of evaluations.
 
-Run: python bench/bench_identify.py [rounds]
+``--converged`` instead fits the same bag on the batch path with both solvers (undamped and
+damped LSMR steps), each once as ``./hopper identify`` stops it and once run on to tolerances
+of 1e-12 with ten times the evaluations, and prints how far apart the estimates end: how
+closely this bag and model fix them, whatever the solver's path.
+
+Run: python bench/bench_identify.py [rounds]   |   python bench/bench_identify.py --converged
 """
 
 from __future__ import annotations
@@ -80,5 +85,48 @@ def main() -> None:
         print(f"  largest relative difference from {name}: {worst:.1e}")
 
 
+def converged() -> None:
+    import scipy.optimize
+
+    run, _ = make_run(TRUE, 8.0)
+    rec = from_run(run, "bench")
+    identify(rec, HopperParams(), DEFAULT_FIT, max_hops=3)  # compile, or load the engine
+    solver, nfev = dict(ident.TR_OPTIONS), ident.MAX_NFEV
+    tight: dict = {}
+    plain = scipy.optimize.least_squares
+
+    def least_squares(*args, **kwargs):  # the fit's own call, its tolerances overridden
+        return plain(*args, **{**kwargs, **tight})
+
+    ident.least_squares = least_squares
+    fits = {}
+    try:
+        for name, options in (("undamped", solver), ("damped", {})):
+            for run_on in (False, True):
+                ident.TR_OPTIONS = options
+                ident.MAX_NFEV = 10 * nfev if run_on else nfev
+                tight.clear()
+                if run_on:
+                    tight.update(xtol=1e-12, ftol=1e-12, gtol=1e-12)
+                label = f"{name}, " + ("to tolerances of 1e-12" if run_on else "as it stops")
+                t0 = time.perf_counter()
+                f = identify(rec, HopperParams(), DEFAULT_FIT, max_hops=4)
+                fits[label] = f.estimate
+                print(f"  {label}: {time.perf_counter() - t0:.2f} s, {f.evaluations} model "
+                      f"evaluations, {f.exhausted} of 2 passes out of evaluations; "
+                      + ", ".join(f"{k} {v:.9g}" for k, v in f.estimate.items()), flush=True)
+    finally:
+        ident.least_squares = plain
+        ident.TR_OPTIONS, ident.MAX_NFEV = solver, nfev
+    ref = "undamped, to tolerances of 1e-12"
+    for label, est in fits.items():
+        if label != ref:
+            worst = max(abs(est[k] - fits[ref][k]) / abs(fits[ref][k]) for k in est)
+            print(f"  largest relative difference of '{label}' from '{ref}': {worst:.1e}")
+
+
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["--converged"]:
+        converged()
+    else:
+        main()

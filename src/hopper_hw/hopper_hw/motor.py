@@ -7,6 +7,8 @@ Another controller (a brushed-motor amplifier, moteus, EPOS) is added by impleme
 from __future__ import annotations
 
 import math
+import os
+import select
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
@@ -81,6 +83,9 @@ class MotorController(ABC):
         return 0
 
 
+WRITE_LIMIT = 0.05  # s a port may go on taking nothing of a request before the link is failed
+
+
 class SerialLink:
     """Lines over a serial port (pyserial): write a request, read one reply line."""
 
@@ -92,8 +97,7 @@ class SerialLink:
         import serial
 
         try:
-            self.ser = serial.Serial(self.port, self.baudrate, timeout=self.timeout,
-                                     write_timeout=0.05)
+            self.ser = serial.Serial(self.port, self.baudrate, timeout=self.timeout)
         except (serial.SerialException, OSError) as exc:
             self.ser = None
             raise LinkError(f"cannot open {self.port}: {exc}") from exc
@@ -107,13 +111,30 @@ class SerialLink:
         self.ser = None
 
     def write(self, data: bytes) -> None:
-        import serial
-
+        """All of ``data``; LinkError where the port takes none of what is left of it for
+        :data:`WRITE_LIMIT` (the device no longer reads). Written here on the port's
+        descriptor, which pyserial opens non-blocking: pyserial's own ``write`` with a
+        ``write_timeout`` looks at its clock after a write that went through, and fails it when
+        the thread was held up that long meanwhile, as a busy host holds it (pyserial issue
+        #281), which would disarm the leg for a request that reached the device."""
         if self.ser is None:
             raise LinkError("port not open")
+        view = memoryview(data)
+        deadline = None
         try:
-            self.ser.write(data)
-        except (serial.SerialException, OSError) as exc:
+            fd = self.ser.fileno()
+            while view:
+                try:
+                    view = view[os.write(fd, view):]
+                except BlockingIOError:  # the port's buffer is full
+                    pass
+                if view:
+                    now = time.monotonic()
+                    deadline = now + WRITE_LIMIT if deadline is None else deadline
+                    if not select.select([], [fd], [], max(deadline - now, 0.0))[1]:
+                        raise LinkError(f"write to {self.port} failed: the port took none of "
+                                        f"{len(view)} bytes for {WRITE_LIMIT:g} s")
+        except OSError as exc:
             raise LinkError(f"write to {self.port} failed: {exc}") from exc
 
     def readline(self) -> bytes:

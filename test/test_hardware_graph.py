@@ -237,9 +237,10 @@ def _steadiness(apexes: list[float]) -> tuple[float, int]:
 @pytest.fixture(scope="module")
 def swap_params(tmp_path_factory) -> tuple[Path, float]:
     """The swap tests' configuration (the default one: the device's 100 ms watchdog, the
-    driver's 20 ms command timeout), and the simulator plant's steady apex on it over 20 s."""
+    driver's 20 ms command timeout), and the simulator plant's steady apex on it over 20 s
+    (composed: a lockstep run gives the streams of separate processes, in half the time)."""
     params = Path(_config())
-    return params, _steady_apex(_run(["--params", str(params)], 20))
+    return params, _steady_apex(_run(["--params", str(params), "--compose"], 20))
 
 
 @pytest.mark.parametrize("transport", ["ascii-0.5.6", "ascii-0.6.11", "can-0.6.11"])

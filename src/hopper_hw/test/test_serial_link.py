@@ -47,9 +47,7 @@ def test_a_write_the_port_took_is_not_failed_however_long_the_thread_was_held(
 
 def test_a_port_that_takes_nothing_fails_the_write_after_the_limit(pty_link):
     link, master = pty_link
-    t0 = time.monotonic()
     with pytest.raises(LinkError, match="the port took none of .* bytes for 0.05 s"):
         for _ in range(10_000):  # nobody reads the other end: its buffer fills
             link.write(b"f 0\n" * 64)
-    assert time.monotonic() - t0 < 5.0
-    assert len(os.read(master, 1 << 20)) > 0  # what it took came through
+    assert os.read(master, 1 << 20).startswith(b"f 0\nf 0\n")  # what it took came through

@@ -7,12 +7,12 @@ records it, fitted in interleaved rounds of the same run by
   single-run simulator, the hops over as many local processes as the engine has threads):
   the same fit evaluated the old way, which must give the same estimates;
 - the path before (the stepwise replays, and the solver's LSMR steps with SciPy's damping
-  term, ``TR_OPTIONS = {}``), which is what ``./hopper identify`` did before the batch.
+  term, ``BEFORE``), which is what ``./hopper identify`` did before the batch.
 
 Prints the medians, the ratios (the target is against the path before), the estimates'
 differences, each fit's residual and how many of its passes ran out of evaluations.
 
-``--converged`` instead fits the same bag on the batch path with both solvers (undamped and
+``--converged`` instead fits the same bag on the batch path with both solvers (exact steps and
 damped LSMR steps), each once as ``./hopper identify`` stops it and once run on to tolerances
 of 1e-12 with ten times the evaluations, and prints how far apart the estimates end: how
 closely this bag and model fix them, whatever the solver's path.
@@ -38,6 +38,8 @@ from hopper_ident.replay import from_run
 from hopper_sim.params import HopperParams
 
 TARGET = 20.0
+BEFORE = ({"tr_solver": "lsmr", "tr_options": {}}, 1e-8)  # the solver's steps and the
+# first pass's cost tolerance before the batch
 TRUE = HopperParams(F_p=3.5, F_z=2.5, F_a=1.0, c=8.0)
 
 
@@ -47,19 +49,19 @@ def main() -> None:
     rec = from_run(run, "bench")
     threads = numba.get_num_threads()
     identify(rec, HopperParams(), DEFAULT_FIT, max_hops=3)  # compile, or load the engine
-    solver = dict(ident.TR_OPTIONS)
+    solver = (dict(ident.SOLVER), ident.WEIGHTS_FTOL)
     paths = {"batch": (False, solver), f"stepwise, {threads} processes": (True, solver),
-             f"before (stepwise, damped LSMR), {threads} processes": (True, {})}
+             f"before (stepwise, damped LSMR), {threads} processes": (True, BEFORE)}
     times: dict[str, list[float]] = {name: [] for name in paths}
     fits = {}
     for _ in range(rounds):
         for name, (stepwise, options) in paths.items():
-            ident.TR_OPTIONS = options
+            ident.SOLVER, ident.WEIGHTS_FTOL = options
             t0 = time.perf_counter()
             fits[name] = identify(rec, HopperParams(), DEFAULT_FIT, max_hops=4,
                                   stepwise=stepwise, workers=threads)
             times[name].append(time.perf_counter() - t0)
-    ident.TR_OPTIONS = solver
+    ident.SOLVER, ident.WEIGHTS_FTOL = solver
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"identification of {', '.join(DEFAULT_FIT)} from an 8 s run, 4 hops, {rounds} "
           "interleaved rounds; medians:")
@@ -91,7 +93,7 @@ def converged() -> None:
     run, _ = make_run(TRUE, 8.0)
     rec = from_run(run, "bench")
     identify(rec, HopperParams(), DEFAULT_FIT, max_hops=3)  # compile, or load the engine
-    solver, nfev = dict(ident.TR_OPTIONS), ident.MAX_NFEV
+    solver, nfev = (dict(ident.SOLVER), ident.WEIGHTS_FTOL), ident.MAX_NFEV
     tight: dict = {}
     plain = scipy.optimize.least_squares
 
@@ -101,9 +103,9 @@ def converged() -> None:
     ident.least_squares = least_squares
     fits = {}
     try:
-        for name, options in (("undamped", solver), ("damped", {})):
+        for name, options in (("exact", solver), ("damped LSMR", BEFORE)):
             for run_on in (False, True):
-                ident.TR_OPTIONS = options
+                ident.SOLVER, ident.WEIGHTS_FTOL = options
                 ident.MAX_NFEV = 10 * nfev if run_on else nfev
                 tight.clear()
                 if run_on:
@@ -117,8 +119,8 @@ def converged() -> None:
                       + ", ".join(f"{k} {v:.9g}" for k, v in f.estimate.items()), flush=True)
     finally:
         ident.least_squares = plain
-        ident.TR_OPTIONS, ident.MAX_NFEV = solver, nfev
-    ref = "undamped, to tolerances of 1e-12"
+        (ident.SOLVER, ident.WEIGHTS_FTOL), ident.MAX_NFEV = solver, nfev
+    ref = "exact, to tolerances of 1e-12"
     for label, est in fits.items():
         if label != ref:
             worst = max(abs(est[k] - fits[ref][k]) / abs(fits[ref][k]) for k in est)

@@ -57,11 +57,15 @@ MISS = 1.0         # m: residual of a sample the model could not replay (refused
 DIFF_STEP = 1e-7    # relative finite-difference step of the Jacobians
 DIFF_FLOOR = float(np.sqrt(np.finfo(float).eps))  # of max(1, |x|): where DIFF_STEP vanishes
 MAX_NFEV = 40       # iterations of each least-squares pass
-# LSMR steps without SciPy's damping term: the Jacobian has full rank (a parameter that does
-# not act is flagged, not fitted away), and the damping shortened every step along the valley
-# that trades stance friction against damping, so that a fit ran out of evaluations before
-# its tolerances held
-TR_OPTIONS = {"regularize": False}
+# The trust-region steps: exact, from a singular value decomposition of the dense Jacobian
+# (20 columns for 4 hops, 52 for 12: small). LSMR steps on the sparse Jacobian stopped early
+# in the valley that trades stance friction against damping, and where they stopped turned on
+# the BLAS kernels' rounding: on one 4-hop fit both passes stopped on the tolerances after 332
+# evaluations with OpenBLAS's Haswell kernels and ran out at 40 with its AVX-512 ones (1,484),
+# where the exact steps stop on the tolerances with either (349 and 477). The path before
+# used LSMR with SciPy's damping term: {"tr_solver": "lsmr", "tr_options": {}}.
+SOLVER: dict = {"tr_solver": "exact"}
+WEIGHTS_FTOL = 1e-3  # the first joint pass's cost tolerance (the second's: 1e-8)
 STARTS = 3          # fits at most: from the given values, then from screened others
 MAX_STARTS = 16
 SCREEN = 32         # other starting points screened by one replay each
@@ -167,11 +171,11 @@ class _Jacobian:
     vectors of one Jacobian are evaluated together by ``many`` (one batch on the engine, or one
     after another). The differences are those ``least_squares`` takes with ``jac_sparsity``:
     the step ``DIFF_STEP`` relative (``DIFF_FLOOR`` where that vanishes), one-sided away from a
-    bound, and the sparse matrix by rows."""
+    bound, and the sparse matrix by rows (``dense``: as an array, for exact steps)."""
 
     def __init__(self, fun, rows: Sequence[tuple[int, int]], lo: Sequence[float],
-                 hi: Sequence[float], many) -> None:
-        self._fun, self._many = fun, many
+                 hi: Sequence[float], many, dense: bool = False) -> None:
+        self._fun, self._many, self._dense = fun, many, dense
         self.rows = [(int(a), int(b)) for a, b in rows]
         self.lo, self.hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
         self.m = max(b for _, b in self.rows)
@@ -218,8 +222,9 @@ class _Jacobian:
                 a, b = self.rows[c]
                 data[c] = (r[a:b] - f0[a:b]) / dx[c]
         # by rows, the form the solver's products take it in (their sums in its order)
-        return csc_matrix((np.concatenate(data), self._indices, self._indptr),
-                          shape=(self.m, n)).tocsr()
+        jac = csc_matrix((np.concatenate(data), self._indices, self._indptr),
+                         shape=(self.m, n))
+        return jac.toarray() if self._dense else jac.tocsr()
 
 
 _WORKER: Evaluator | None = None
@@ -364,22 +369,25 @@ def _identify(rec: Recording, base: HopperParams, names: tuple[str, ...], worker
         ev.sigma = np.array(NOMINAL_SIGMA)
         rms_before = channel_rms(fun(theta0))
         opts = dict(bounds=(lo, hi), x_scale=scale, method="trf", xtol=1e-8, ftol=1e-8,
-                    gtol=1e-8, max_nfev=MAX_NFEV, tr_options=dict(TR_OPTIONS))
+                    gtol=1e-8, max_nfev=MAX_NFEV, **SOLVER)
+        dense = SOLVER.get("tr_solver") == "exact"
         # first the hops' initial states alone (the local fits leave velocity errors that the
         # shared parameters would otherwise bend to absorb), then everything together
         head = theta0[:ng]
         with_head = lambda x: np.concatenate([head, x])  # noqa: E731
         states_only = _Jacobian(lambda x: fun(with_head(x)), rows_of[ng:], lo[ng:], hi[ng:],
-                                lambda xs: many([with_head(x) for x in xs]))
+                                lambda xs: many([with_head(x) for x in xs]), dense)
         states = least_squares(states_only.fun, theta0[ng:], jac=states_only, **{
             **opts, "bounds": (lo[ng:], hi[ng:]),
             "x_scale": scale[ng:], "max_nfev": 10})
         theta0 = np.concatenate([head, states.x])
-        full = _Jacobian(fun, rows_of, lo, hi, many)
-        first = least_squares(full.fun, theta0, jac=full, **opts)
+        full = _Jacobian(fun, rows_of, lo, hi, many, dense)
+        # the first pass finds only the channels' weights: a cost settled to 1e-3 in a step
+        # gives their RMS to 5e-4
+        first = least_squares(full.fun, theta0, jac=full, **{**opts, "ftol": WEIGHTS_FTOL})
         # second pass: weights from each channel's own residual scatter
         ev.sigma = np.maximum(np.array(channel_rms(first.fun)), 1e-8)
-        full = _Jacobian(fun, rows_of, lo, hi, many)
+        full = _Jacobian(fun, rows_of, lo, hi, many, dense)
         sol = least_squares(full.fun, first.x, jac=full, **opts)
         fit = _summarise(sol, ev, theta0, lo, scale, rms_before, channel_rms(sol.fun), calls[0])
         fit.exhausted = sum(s.status == 0 for s in (first, sol))  # out of evaluations
@@ -484,7 +492,12 @@ def _summarise(sol, ev: Evaluator, theta0: np.ndarray, lo: list[float],
     # replay's timing or model error spans many samples; quantisation noise hardly any)
     tau = correlation_time(sol.fun, ev.segments)
     s2 = 2.0 * sol.cost / max(m - n, 1) * tau
-    cov_f = np.linalg.pinv(jf.T @ jf) * s2
+    # on columns scaled to unit length: the raw columns span seven decades (a hop's initial
+    # height against a friction force), and pinv's cut-off would drop the friction directions
+    norms = np.linalg.norm(jf, axis=0)
+    norms[norms == 0.0] = 1.0
+    js = jf / norms
+    cov_f = np.linalg.pinv(js.T @ js) / np.outer(norms, norms) * s2
     var = np.zeros(ng)
     corr = np.full((ng, ng), np.nan)
     gi = [i for i in range(ng) if i not in on_bound]  # global params among the free columns

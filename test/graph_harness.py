@@ -27,6 +27,52 @@ from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, kill_with_stacks
 # run's hopping collapse (late torques), and a lockstep graph beside one starves it too.
 REALTIME = pytest.mark.realtime
 
+# Where ``./hopper test`` installs the ROS 2 command line tools beside the lint and the first
+# tests, this file receives the install's exit code when it ends (its log beside it).
+TOOLS_PENDING = "HOPPER_ROS2_TOOLS_PENDING"
+TOOLS_WAIT = 1200.0  # s: the install takes one to two minutes of one core
+
+
+def ros2_tools() -> bool:
+    """Whether the ROS 2 command line tools are here (``ros2`` on PATH). Where ``./hopper
+    test`` is still installing them, waits for the install to end and takes the environment
+    of their ``setup.bash`` into this process (for the commands it starts and the modules it
+    imports), as ``./hopper test`` does when they were installed before it started."""
+    import shutil
+
+    pending = os.environ.get(TOOLS_PENDING)
+    if pending:
+        done, deadline = Path(pending), time.monotonic() + TOOLS_WAIT
+        while not done.exists():
+            if time.monotonic() > deadline:
+                pytest.fail(f"the ROS 2 tools' install has not ended in {TOOLS_WAIT:.0f} s "
+                            f"(log: {done.with_suffix('.log')})")
+            time.sleep(0.5)
+        code = done.read_text().strip()
+        if code != "0":
+            pytest.fail(f"the ROS 2 tools' install failed (exit code {code}; log: "
+                        f"{done.with_suffix('.log')})")
+        _take_environment(Path(os.environ["HOPPER_ROOT"]) / ".venv" / "ros2-tools" / "setup.bash")
+        del os.environ[TOOLS_PENDING]
+    return shutil.which("ros2") is not None
+
+
+def _take_environment(setup: Path) -> None:
+    import importlib
+
+    out = subprocess.run(["bash", "-c", f'source "{setup}" >/dev/null && env -0'],
+                         capture_output=True, check=True, env=dict(os.environ)).stdout
+    env = dict(kv.split("=", 1) for kv in out.decode().split("\0") if "=" in kv)
+    for key in ("PATH", "PYTHONPATH", "AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH",
+                "COLCON_PREFIX_PATH", "LD_LIBRARY_PATH"):
+        if key in env:
+            os.environ[key] = env[key]
+    for entry in reversed(env.get("PYTHONPATH", "").split(os.pathsep)):
+        if entry and entry not in sys.path:
+            sys.path.insert(0, entry)
+    importlib.invalidate_caches()
+
+
 _DOMAIN_LOCK = threading.Lock()
 _next_domain = [100 + (os.getpid() % 60) * 2]
 

@@ -80,6 +80,9 @@ def test_the_launch_file_gives_every_node_its_whole_exit_before_sigterm():
     """launch's default 5 s from SIGINT to SIGTERM is shorter than a node's stopping work and
     exit limits; every node of the launch description (separate and composed) waits as long
     as ./hopper run does."""
+    from graph_harness import ros2_tools
+
+    ros2_tools()  # where ./hopper test is installing them, after the install
     pytest.importorskip("launch_ros")
     import importlib.util
 

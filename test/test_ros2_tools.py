@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import signal
 import subprocess
 import time
@@ -16,15 +15,18 @@ from pathlib import Path
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray
-from graph_harness import EMULATED_BOARD, REALTIME, Graph
+from graph_harness import EMULATED_BOARD, REALTIME, Graph, ros2_tools
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_msgs.msg import HopSummary, LegSensors
 
-pytestmark = pytest.mark.skipif(
-    shutil.which("ros2") is None,
-    reason="no ros2 command line tools (set HOPPER_ROS2_TOOLS to the directory of their "
-    "install.sh, or source a ROS 2 Jazzy install)")
+
+@pytest.fixture(autouse=True, scope="module")
+def _the_tools():
+    if not ros2_tools():
+        pytest.skip("no ros2 command line tools (set HOPPER_ROS2_TOOLS to the directory of "
+                    "their install.sh, or source a ROS 2 Jazzy install)")
+
 
 ROOT = Path(__file__).resolve().parents[1]
 LATCHED = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,

@@ -63,10 +63,7 @@ def _take_environment(setup: Path) -> None:
     out = subprocess.run(["bash", "-c", f'source "{setup}" >/dev/null && env -0'],
                          capture_output=True, check=True, env=dict(os.environ)).stdout
     env = dict(kv.split("=", 1) for kv in out.decode().split("\0") if "=" in kv)
-    for key in ("PATH", "PYTHONPATH", "AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH",
-                "COLCON_PREFIX_PATH", "LD_LIBRARY_PATH"):
-        if key in env:
-            os.environ[key] = env[key]
+    os.environ.update(env)  # as sourcing it does
     for entry in reversed(env.get("PYTHONPATH", "").split(os.pathsep)):
         if entry and entry not in sys.path:
             sys.path.insert(0, entry)

@@ -125,12 +125,14 @@ class SerialLink:
             fd = self.ser.fileno()
             while view:
                 try:
-                    view = view[os.write(fd, view):]
+                    took = os.write(fd, view)
                 except BlockingIOError:  # the port's buffer is full
-                    pass
+                    took = 0
+                view = view[took:]
                 if view:
                     now = time.monotonic()
-                    deadline = now + WRITE_LIMIT if deadline is None else deadline
+                    if took or deadline is None:  # the limit counts from the last progress
+                        deadline = now + WRITE_LIMIT
                     if not select.select([], [fd], [], max(deadline - now, 0.0))[1]:
                         raise LinkError(f"write to {self.port} failed: the port took none of "
                                         f"{len(view)} bytes for {WRITE_LIMIT:g} s")

@@ -38,17 +38,23 @@ from hopper_ident.replay import from_run
 from hopper_sim.params import HopperParams
 
 TARGET = 20.0
-BEFORE = ({"tr_solver": "lsmr", "tr_options": {}}, 1e-8)  # the solver's steps and the
-# first pass's cost tolerance before the batch
+# the solver's steps and the first pass's cost tolerance before the batch
+BEFORE = ({"tr_solver": "lsmr", "tr_options": {}}, 1e-8)
 TRUE = HopperParams(F_p=3.5, F_z=2.5, F_a=1.0, c=8.0)
+
+
+def _bag():
+    """The 8 s run as the plant node records it, with the engine compiled (or loaded)."""
+    run, _ = make_run(TRUE, 8.0)
+    rec = from_run(run, "bench")
+    identify(rec, HopperParams(), DEFAULT_FIT, max_hops=3)
+    return rec
 
 
 def main() -> None:
     rounds = int(sys.argv[1]) if len(sys.argv) > 1 else 3
-    run, _ = make_run(TRUE, 8.0)
-    rec = from_run(run, "bench")
+    rec = _bag()
     threads = numba.get_num_threads()
-    identify(rec, HopperParams(), DEFAULT_FIT, max_hops=3)  # compile, or load the engine
     solver = (dict(ident.SOLVER), ident.WEIGHTS_FTOL)
     paths = {"batch": (False, solver), f"stepwise, {threads} processes": (True, solver),
              f"before (stepwise, damped LSMR), {threads} processes": (True, BEFORE)}
@@ -90,9 +96,7 @@ def main() -> None:
 def converged() -> None:
     import scipy.optimize
 
-    run, _ = make_run(TRUE, 8.0)
-    rec = from_run(run, "bench")
-    identify(rec, HopperParams(), DEFAULT_FIT, max_hops=3)  # compile, or load the engine
+    rec = _bag()
     solver, nfev = (dict(ident.SOLVER), ident.WEIGHTS_FTOL), ident.MAX_NFEV
     tight: dict = {}
     plain = scipy.optimize.least_squares

@@ -64,8 +64,12 @@ def test_bad_controller_parameter_fails_with_its_name(tmp_path):
 
 
 def test_run_controller_option_reaches_the_controller():
-    """--controller raibert really runs Raibert's step: hopping decays (the paper's finding)."""
-    out = _run_graph_with(["--controller", "raibert"], 4)
+    """--controller raibert really runs Raibert's step: hopping decays (the paper's finding).
+
+    Composed, as the next test: the option reaches the nodes' specs, from which the separate
+    processes' command lines and the composed process's are made alike (launcher.node_specs),
+    and a lockstep run gives the same streams either way (test_exact_lockstep_graph)."""
+    out = _run_graph_with(["--controller", "raibert", "--compose"], 4)
     assert out.returncode == 0, out.stdout + out.stderr
     hops = [ln for ln in out.stdout.splitlines() if ln.startswith("hop ")]
     apex = [float(ln.split("apex")[1].split("m")[0]) for ln in hops]
@@ -77,7 +81,7 @@ def test_height_controller_holds_its_target_through_the_graph(tmp_path):
     law can only do with the apex state (p included) the estimator's events lead to."""
     cfg = tmp_path / "height.yaml"
     cfg.write_text("controller:\n  ros__parameters:\n    target_apex: 0.07\n")
-    out = _run_graph_with(["--controller", "height", "--params", str(cfg)], 5)
+    out = _run_graph_with(["--controller", "height", "--params", str(cfg), "--compose"], 5)
     assert out.returncode == 0, out.stdout + out.stderr
     hops = [ln for ln in out.stdout.splitlines() if ln.startswith("hop ")]
     apex = [float(ln.split("apex")[1].split("m")[0]) for ln in hops]

@@ -1,10 +1,14 @@
-"""Estimator accuracy through the real graph: /hopper/state against the simulator's truth."""
+"""Estimator accuracy through the real graph: /hopper/state against the simulator's truth.
+
+The graph runs composed and records a bag (the plant waits for the recorder, so the bag holds
+every sample): a lockstep run gives the streams of separate processes bit for bit
+(test_exact_lockstep_graph), and the recorder keeps up where a listener in this process would
+fall behind the composed graph."""
 
 import numpy as np
-from graph_harness import Graph
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from graph_harness import run_cli
 
-from hopper_msgs.msg import HopperState, PhaseEvent
+from hopper_msgs.msg import PhaseEvent
 
 DURATION = 20.0
 
@@ -13,32 +17,29 @@ def _stamp(m):
     return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
 
 
-def _config(tmp_path):
-    from hopper_bringup.config import default_config
+def _streams(bag):
+    from rosbags.highlevel import AnyReader
 
-    return str(default_config())
+    topics = ("/hopper/sim/truth", "/hopper/state", "/hopper/events")
+    out: dict[str, list] = {t: [] for t in topics}
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic in topics]
+        for c, _t, raw in reader.messages(connections=conns):
+            out[c.topic].append(reader.deserialize(raw, c.msgtype))
+    return out["/hopper/sim/truth"], out["/hopper/state"], out["/hopper/events"]
 
 
 def test_estimator_meets_its_targets_against_truth_over_20_s(tmp_path):
-    g = Graph(tmp_path)
-    try:
-        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-        truth = g.collect(HopperState, "/hopper/sim/truth", qos)
-        state = g.collect(HopperState, "/hopper/state", qos)
-        events = g.collect(PhaseEvent, "/hopper/events", qos)
-        cfg = _config(tmp_path)
-        g.start("hopper_sim", "plant", "--params-file", cfg)
-        g.start("hopper_control", "estimator", "--params-file", cfg)
-        g.start("hopper_control", "controller", "--params-file", cfg)
-        n = int(DURATION * 1000)
-        assert g.spin_until(lambda: len(truth) > n and len(state) > n, timeout=240), (
-            len(truth), len(state))
-    finally:
-        codes = g.close()
-    assert all(c == 0 for c in codes.values()), codes
+    bag = tmp_path / "run"
+    res = run_cli(["run", "--duration", str(DURATION), "--record", str(bag), "--compose",
+                   "--wall-limit", "300"])
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    truth, state, events = _streams(bag)
+    n = int(DURATION * 1000)
+    assert len(truth) >= n and len(state) >= n, (len(truth), len(state))
     tr = {_stamp(m): m for m in truth}
     pairs = [(tr[_stamp(s)], s) for s in state if _stamp(s) in tr][:n]
-    assert len(pairs) >= n - 5
+    assert len(pairs) == n  # the bag holds every sample
     phase_ok = np.mean([a.phase == b.phase for a, b in pairs])
     v_rms = float(np.sqrt(np.mean([(a.body_velocity - b.body_velocity) ** 2 for a, b in pairs])))
     assert phase_ok >= 0.99, phase_ok

@@ -37,23 +37,39 @@ fi
 src_hash="$(find src -type f -not -name '*.pyc' -not -path '*/__pycache__/*' -print0 | sort -z \
   | xargs -0 sha256sum | sha256sum | cut -d' ' -f1)"
 if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
-  log "colcon build"
   mkdir -p log
+  colcon_build() {
+    # shellcheck disable=SC1091
+    ( source .venv/bin/activate
+      export AMENT_PREFIX_PATH="$root/.venv" CMAKE_PREFIX_PATH="$root/.venv"
+      colcon --log-base log build --base-paths src --build-base build --install-base install \
+        --event-handlers console_cohesion- status- summary+ \
+        --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$root/.venv/bin/python" "$@" )
+  }
+  build_failed() { tail -n 40 log/colcon-build.txt >&2; log "colcon build failed (full log: log/colcon-build.txt)"; exit 1; }
+  # The simulation engine's package first (pure Python: seconds), so that numba's compilation
+  # of the engine (once per build, about a minute of each core from nothing, seconds when its
+  # cache beside the installed module holds) runs beside the build of the other packages,
+  # most of which is the message package's code generation and compilation: a fresh build
+  # took 71 s and then the compilation 114 s, one after the other
+  log "colcon build, the simulation engine's compilation beside it (1-2 minutes from nothing)"
+  # (alone: the others ignored, as if absent, or colcon asks for its dependencies' builds)
+  others="$(.venv/bin/colcon list --names-only --base-paths src | grep -vx hopper_sim)"
+  # shellcheck disable=SC2086
+  colcon_build --packages-select hopper_sim --packages-ignore $others >log/colcon-build.txt 2>&1 \
+    || build_failed
+  # the single-run and the batch entry points, one process each; the package's own setup
+  # script (the build beside rewrites the workspace's)
   # shellcheck disable=SC1091
-  ( source .venv/bin/activate
-    export AMENT_PREFIX_PATH="$root/.venv" CMAKE_PREFIX_PATH="$root/.venv"
-    colcon --log-base log build --base-paths src --build-base build --install-base install \
-      --event-handlers console_cohesion- status- summary+ \
-      --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$root/.venv/bin/python" \
-      >log/colcon-build.txt 2>&1 ) || { mkdir -p log; tail -n 40 log/colcon-build.txt >&2;
-        log "colcon build failed (full log: log/colcon-build.txt)"; exit 1; }
-  log "compiling the simulation engine (once per build, 1-2 minutes)"
-  # the single-run and the batch entry points, one process each (two cores: half the wait)
-  # shellcheck disable=SC1091
-  ( source .venv/bin/activate; set +u; source install/setup.bash; set -u
+  ( source .venv/bin/activate; set +u; source install/hopper_sim/share/hopper_sim/package.bash
+    set -u
     python -c "from hopper_sim.hybrid import warm_up; warm_up()" & single=$!
     python -c "from hopper_sim.batch import warm_up; warm_up()" & batch=$!
-    rc=0; wait "$single" || rc=1; wait "$batch" || rc=1; exit "$rc" ) >>log/colcon-build.txt 2>&1 \
-    || { tail -n 20 log/colcon-build.txt >&2; log "engine compilation failed"; exit 1; }
+    rc=0; wait "$single" || rc=1; wait "$batch" || rc=1; exit "$rc" ) >log/engine-compile.txt 2>&1 &
+  engine=$!
+  colcon_build --packages-skip hopper_sim >>log/colcon-build.txt 2>&1 \
+    || { pkill -P "$engine" 2>/dev/null || true; wait "$engine" 2>/dev/null || true; build_failed; }
+  wait "$engine" || { tail -n 20 log/engine-compile.txt >&2
+    log "engine compilation failed (full log: log/engine-compile.txt)"; exit 1; }
   echo "$src_hash" > install/.hopper-src
 fi

@@ -12,7 +12,6 @@ from hopper_bringup.config import default_config
 from hopper_sim.law_config import LawConfig
 from hopper_sim.model import ModelError
 from hopper_sim.params import HopperParams, ParameterError, load_yaml_section, params_from_yaml
-from hopper_sim.simulate import simulate_paper, steady_state
 
 
 def _model_and_gains(args: argparse.Namespace) -> tuple[Path, HopperParams, LawConfig]:
@@ -26,6 +25,8 @@ def _model_and_gains(args: argparse.Namespace) -> tuple[Path, HopperParams, LawC
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    from hopper_sim.simulate import simulate_paper, steady_state  # the engine: when used
+
     cfg, params, gains = _model_and_gains(args)
     plant = load_yaml_section(cfg, "plant") if cfg.exists() else {}
     drop = args.drop_height if args.drop_height is not None else float(

@@ -46,7 +46,11 @@ if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
         --event-handlers console_cohesion- status- summary+ \
         --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$root/.venv/bin/python" "$@" )
   }
-  build_failed() { tail -n 40 log/colcon-build.txt >&2; log "colcon build failed (full log: log/colcon-build.txt)"; exit 1; }
+  build_failed() {
+    tail -n 40 log/colcon-build.txt >&2
+    log "colcon build failed (full log: log/colcon-build.txt)"
+    exit 1
+  }
   # The simulation engine's package first (pure Python: seconds), so that numba's compilation
   # of the engine (once per build, about a minute of each core from nothing, seconds when its
   # cache beside the installed module holds) runs beside the build of the other packages,

@@ -57,7 +57,22 @@ def _load(args: argparse.Namespace, default_config):
     return cfg, params, rec
 
 
+def _no_bag(args: argparse.Namespace) -> bool:
+    """Said and True when the bag is not there: before the fit's and the figures' imports
+    (about a second), so that a mistyped path is answered at once."""
+    from hopper_bag.repair import BagError, find_mcap
+
+    try:
+        find_mcap(Path(args.bag))
+    except BagError as exc:
+        print(f"hopper {args.command}: error: {exc}", file=sys.stderr)
+        return True
+    return False
+
+
 def _compare(args: argparse.Namespace, default_config) -> int:
+    if _no_bag(args):
+        return 2
     from hopper_bag.repair import BagError
     from hopper_ident.analysis import AnalysisError
     from hopper_ident.compare import compare
@@ -101,6 +116,8 @@ def _compare(args: argparse.Namespace, default_config) -> int:
 
 
 def _identify(args: argparse.Namespace, default_config) -> int:
+    if _no_bag(args):
+        return 2
     from hopper_bag.repair import BagError
     from hopper_ident.analysis import AnalysisError
     from hopper_ident.identify import MAX_NFEV, IdentifyError, check_names, identify

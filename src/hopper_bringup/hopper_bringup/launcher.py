@@ -26,7 +26,10 @@ def placement(cpus: str = "auto", lockstep: bool = True,
     - ``auto``: for a lockstep simulation on a machine with two or more CPUs, the chain on the
       last CPU and the launcher on the others. A lockstep step is a chain of three messages,
       each waking the next node; on the same CPU that wake-up is much cheaper than across
-      CPUs (the lockstep graph ran 1.3-1.5x faster here, bench/bench_graph.py). No pinning in
+      CPUs (on the Intel machine of bench/RESULTS.md the lockstep graph ran 1.2-1.6x faster so;
+      on its AMD machines the kernel's placement was faster in every run, 1.1-1.7x: there
+      ``--cpus none`` is the faster choice, a rule by vendor would rest on three machines, and
+      measuring both at each start would cost seconds and be noisy). No pinning in
       realtime (``timing_mode: realtime``, or the hardware driver): on one CPU the sample ->
       command latency was lower (p50 0.41 against 0.55 ms) but 1 kHz periods were taken late
       more often (189-420 against 101-147 in 21 s). None with a recorder either: it paces a

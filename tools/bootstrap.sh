@@ -58,9 +58,10 @@ if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
   # took 71 s and then the compilation 114 s, one after the other
   log "colcon build, the simulation engine's compilation beside it (1-2 minutes from nothing)"
   # (alone: the others ignored, as if absent, or colcon asks for its dependencies' builds)
-  others="$(.venv/bin/colcon list --names-only --base-paths src | grep -vx hopper_sim)"
+  others="$(.venv/bin/colcon --log-base log list --names-only --base-paths src \
+    2>log/colcon-build.txt | grep -vx hopper_sim)" || build_failed
   # shellcheck disable=SC2086
-  colcon_build --packages-select hopper_sim --packages-ignore $others >log/colcon-build.txt 2>&1 \
+  colcon_build --packages-select hopper_sim --packages-ignore $others >>log/colcon-build.txt 2>&1 \
     || build_failed
   # the single-run and the batch entry points, one process each; the package's own setup
   # script (the build beside rewrites the workspace's)

@@ -38,6 +38,9 @@ src_hash="$(find src -type f -not -name '*.pyc' -not -path '*/__pycache__/*' -pr
   | xargs -0 sha256sum | sha256sum | cut -d' ' -f1)"
 if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
   mkdir -p log
+  # stale from here on: a build that fails or is stopped is made again by the next call, even
+  # after the sources are put back as they were
+  rm -f install/.hopper-src
   colcon_build() {
     # shellcheck disable=SC1091
     ( source .venv/bin/activate
@@ -72,9 +75,14 @@ if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
     python -c "from hopper_sim.batch import warm_up; warm_up()" & batch=$!
     rc=0; wait "$single" || rc=1; wait "$batch" || rc=1; exit "$rc" ) >log/engine-compile.txt 2>&1 &
   engine=$!
-  colcon_build --packages-skip hopper_sim >>log/colcon-build.txt 2>&1 \
-    || { pkill -P "$engine" 2>/dev/null || true; wait "$engine" 2>/dev/null || true; build_failed; }
+  # a failed build or a Ctrl-C stops the compilation too (a script's background job ignores
+  # the terminal's SIGINT: without this it ran on, alone)
+  trap 'pkill -P "$engine" 2>/dev/null || true' EXIT
+  trap 'exit 130' INT
+  trap 'exit 143' TERM
+  colcon_build --packages-skip hopper_sim >>log/colcon-build.txt 2>&1 || build_failed
   wait "$engine" || { tail -n 20 log/engine-compile.txt >&2
     log "engine compilation failed (full log: log/engine-compile.txt)"; exit 1; }
+  trap - EXIT INT TERM
   echo "$src_hash" > install/.hopper-src
 fi

@@ -30,12 +30,14 @@ from hopper_runtime.node import (
     log_at,
     spin,
 )
+from hopper_runtime.wire import split_ns
 from hopper_sim.command_gate import CommandGate
 from hopper_sim.node_params import declare_model
 from hopper_sim.params import ParameterError
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 COMMAND_TOPIC = "/hopper/torque_command"
+FRAME = rc.FRAME_ID.encode()
 
 
 class Driver(Node):
@@ -77,8 +79,9 @@ class Driver(Node):
                                                  STREAM_QOS)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.pub_info = self.create_publisher(PlantInfo, "/hopper/plant_info", latched)
+        # the 1 kHz messages go as CDR bytes (hopper_runtime.wire), as the simulator's do
         self.hot_subscriptions = [self.create_subscription(
-            TorqueCommand, COMMAND_TOPIC, self.on_command, QOS)]
+            TorqueCommand, COMMAND_TOPIC, self.on_command, QOS, raw=True)]
         for name in ("arm", "disarm", "estop"):
             self.create_service(Trigger, f"~/{name}", getattr(self, f"on_{name}"))
         self.last_tick = 0.0
@@ -122,14 +125,15 @@ class Driver(Node):
         if s is None:
             return
         stamp_ns = self.core.read_ns
-        hdr = Header(stamp=rc.stamp_from_ns(stamp_ns), frame_id=rc.FRAME_ID)
-        self.pub_sensors.publish(LegSensors(
-            header=hdr, body_height=s.z, actuator_length=s.p, motor_velocity=s.omega,
-            leg_length=math.nan, motor_torque=s.applied, commanded_torque=s.commanded))
+        sec, nanosec = split_ns(stamp_ns)
+        self.pub_sensors.publish(rc.SENSORS.encode(sec, nanosec, FRAME, s.z, s.p, s.omega,
+                                                   math.nan, s.applied, s.commanded))
         self.gate.sample_sent(stamp_ns, now)
-        self.pub_joints.publish(JointState(
-            header=hdr, name=["body_height", "actuator"], position=[s.z, s.p],
-            velocity=[s.zdot, s.pdot], effort=[0.0, s.applied]))
+        if self.pub_joints.get_subscription_count():  # only for those who listen
+            self.pub_joints.publish(JointState(
+                header=Header(stamp=rc.stamp_from_ns(stamp_ns), frame_id=rc.FRAME_ID),
+                name=["body_height", "actuator"], position=[s.z, s.p],
+                velocity=[s.zdot, s.pdot], effort=[0.0, s.applied]))
         self.tick_times.append(now)
 
     def check_writers(self) -> None:
@@ -162,15 +166,16 @@ class Driver(Node):
                           bool(foreign) or len(mine) > 1, why, bool(pending))
         self.flush_notices(was)
 
-    def on_command(self, msg: TorqueCommand) -> None:
-        """Command -> guard -> motor (or refused and counted)."""
+    def on_command(self, data: bytes) -> None:
+        """Command (TorqueCommand's CDR bytes) -> guard -> motor (or refused and counted)."""
         if self.count_publishers(COMMAND_TOPIC) != self.n_writers:  # 5 us: at every command
             self.check_writers()
-        stamp = rc.stamp_ns(msg.header.stamp)
+        sec, nanosec, _frame, torque = rc.COMMAND.decode(data)
+        stamp = sec * 1_000_000_000 + nanosec
         now = time.monotonic()
         self.gate.command_received(stamp, now)
         was = self.core.state_name()
-        self.core.command(msg.torque, (time.time_ns() - stamp) * 1e-9, now)
+        self.core.command(torque, (time.time_ns() - stamp) * 1e-9, now)
         self.flush_notices(was)
 
     def on_recorder_ready(self, _msg: Time) -> None:
@@ -181,8 +186,7 @@ class Driver(Node):
 
     def flush_notices(self, state_before: str) -> None:
         for ns, tau in self.core.sent:
-            self.pub_applied.publish(AppliedTorque(
-                header=Header(stamp=rc.stamp_from_ns(ns), frame_id=rc.FRAME_ID), torque=tau))
+            self.pub_applied.publish(rc.APPLIED.encode(*split_ns(ns), FRAME, tau))
         self.core.sent.clear()
         for level, text in self.core.notices:
             log_at(self.get_logger(), level, text)

@@ -6,13 +6,14 @@ from __future__ import annotations
 from builtin_interfaces.msg import Time
 from std_msgs.msg import Header
 
-from hopper_msgs.msg import HopperState, LegSensors, TorqueCommand
+from hopper_msgs.msg import AppliedTorque, HopperState, LegSensors, TorqueCommand
 from hopper_runtime.wire import FlatCodec, split_ns
 
 FRAME_ID = "hopper"  # every hopper message's header.frame_id
 SENSORS = FlatCodec(LegSensors)
 STATE = FlatCodec(HopperState)
 COMMAND = FlatCodec(TorqueCommand)
+APPLIED = FlatCodec(AppliedTorque)
 
 
 def to_stamp(t: float) -> Time:

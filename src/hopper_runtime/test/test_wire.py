@@ -9,12 +9,12 @@ from builtin_interfaces.msg import Time
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
 
-from hopper_msgs.msg import HopperState, LegSensors, PlantInfo, TorqueCommand
+from hopper_msgs.msg import AppliedTorque, HopperState, LegSensors, PlantInfo, TorqueCommand
 from hopper_runtime.wire import FlatCodec, split_ns
 
 FRAMES = ["", "a", "ab", "abc", "hop", "hopp", "hoppe", "hopper", "hopper_", "hopper_leg",
           "base_link_of_the_leg", "bein_\u00fcber"]
-TYPES = [LegSensors, HopperState, TorqueCommand]
+TYPES = [LegSensors, HopperState, TorqueCommand, AppliedTorque]
 
 
 def _value(rng: random.Random, typ: str):

@@ -6,6 +6,7 @@ from graph_harness import REALTIME, Graph
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_msgs.msg import LegSensors, PlantInfo, TorqueCommand
+from hopper_sim.params import HopperParams
 
 N_SAMPLES = 600
 
@@ -136,8 +137,17 @@ def test_realtime_mode_holds_a_command_then_drops_a_stale_one_to_zero(tmp_path):
         assert g.spin_until(lambda: len(samples) >= n_stop + 300, timeout=60)
         late = [m for m in samples[n_stop:]
                 if m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 > t_stop + 0.025]
-        # zero within the 20 ms timeout
-        assert late and all(m.motor_torque == 0.0 and m.commanded_torque == 0.0 for m in late)
+        # zero within the 20 ms timeout; the motor then gives zero too, except where the nut
+        # turns faster than the no-load speed (the spring can drive it there in stance): eq. 3
+        # leaves it only braking torque (a loaded run's late commands made such a path)
+        assert late and all(m.commanded_torque == 0.0 for m in late), late
+        w_hat = HopperParams().omega_hat
+        for m in late:
+            if abs(m.motor_velocity) < 0.95 * w_hat:  # the encoder's speed: a step's average
+                assert m.motor_torque == 0.0, m
+            else:
+                assert m.motor_torque * m.motor_velocity <= 0.0, m
+        assert any(abs(m.motor_velocity) < 0.95 * w_hat for m in late), late
         # paced by the wall clock: sim time advances about as fast as wall time
         t = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in samples]
         assert t[-1] - t[0] > 0.3

@@ -170,7 +170,11 @@ class CanBoard:
 
     def cyclic(self, now: float) -> list[Frame]:
         """The frames due by ``now``: each axis's heartbeat and encoder estimates at their
-        configured rates (0 ms: not sent)."""
+        configured rates (0 ms: not sent). The model is brought to ``now`` only when one is
+        due: until then nothing leaves the board, and the next advance takes the same 1 ms
+        steps, each with its control tick."""
+        if now < self.next_due() - 1e-9:
+            return []
         self.device.advance(now)
         out = []
         for i, a in enumerate(self.device.axes):

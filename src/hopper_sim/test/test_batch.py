@@ -4,7 +4,7 @@ every call: its grid, mode selection and ledger carried over), on random paramet
 import numpy as np
 import pytest
 
-from hopper_sim.batch import EVENT_NAMES, simulate_batch
+from hopper_sim.batch import EVENT_NAMES, sample_batch, simulate_batch
 from hopper_sim.hybrid import HybridSimulator, TorqueLaw
 from hopper_sim.model import ModelError, Phase, State
 from hopper_sim.params import HopperParams
@@ -85,6 +85,23 @@ def test_bad_sets_are_refused_with_their_index():
         simulate_batch([p, p], [law], [good], 1.0)
     res = simulate_batch([p], [law], [good], 0.0)
     assert res.final_phase[0] == Phase.FLIGHT and len(res.events[0]) == 0
+
+
+def test_samples_come_back_in_the_sets_order_whatever_the_groups_order_and_nan_where_failed():
+    """Sets of one robot and law run as a group: [A, B, A] runs as A, A, B, and the samples
+    must still come back as set 0, 1, 2; a set the model refuses (strict=False) has NaN."""
+    sets, laws, x0 = _random_sets(2, seed=5)
+    a, b = (sets[0], laws[0], x0[0]), (sets[1], laws[1], x0[1])
+    ends = np.array([[0.05, 0.1, 0.2]] * 3)
+    alone = [sample_batch([p], [law], [x], ends[:1]).samples[0] for p, law, x in (a, b)]
+    mixed = sample_batch([a[0], b[0], a[0]], [a[1], b[1], a[1]], [a[2], b[2], a[2]], ends)
+    for i, ref in enumerate((alone[0], alone[1], alone[0])):
+        np.testing.assert_array_equal(mixed.samples[i], ref)
+    bad = State(a[2].z, 0.0, a[0].p_min - 0.01, 0.0)  # below the nut's stop
+    some = sample_batch([a[0], b[0]], [a[1], b[1]], [bad, b[2]], ends[:2], strict=False)
+    assert some.errors[0] is not None and some.errors[1] is None
+    assert np.all(np.isnan(some.samples[0]))
+    np.testing.assert_array_equal(some.samples[1], alone[1])
 
 
 def test_per_hop_motor_energy_is_the_work_between_touchdown_and_liftoff():

@@ -240,7 +240,7 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
     final_phase = np.zeros(n, dtype=np.int64)
     work = np.zeros(n)
     hops = np.zeros(n, dtype=np.int64)
-    samples: np.ndarray | None = None  # NaN where a set did not finish
+    samples = np.full((n, ends.shape[1], 6), np.nan)
     cache = modes if modes is not None else ModeCache()
     while len(todo):
         m = len(todo)
@@ -267,18 +267,10 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
         group_keys = [(key_bytes[k], p) for k, p in zip(sk[firsts].tolist(),
                                                          (pos[firsts] // most).tolist())]
         slots = cache.slots(group_keys)
-        # the sets often come in their groups' order already (a replay's columns, a first
-        # try): then their arrays go as they are, and their samples come back as they are
-        # (as the engine's compiled signature takes them: C order, writeable, aligned; a
-        # read-only array would be a new signature, compiled on the spot)
-        whole = m == n and bool(np.all(rows[1:] > rows[:-1]))
-        y0_, ph0_, t0_, in_, ends_ = (
-            (np.require(a, requirements="CWA") for a in (y0, ph0, t0, inputs, ends)) if whole
-            else (a[rows] for a in (y0, ph0, t0, inputs, ends)))
         kb.run_batch(cache.stores, slots, prms[rows[firsts]], law_arr[rows[firsts]],
-                     np.append(firsts, m), y0_, ph0_, t0_, in_, ends_, reselect,
-                     HybridSimulator.max_step, ev, n_ev, status, y_end, ph_end, w, hp, smp,
-                     stop_hops, ledger)
+                     np.append(firsts, m), y0[rows], ph0[rows], t0[rows], inputs[rows],
+                     ends[rows], reselect, HybridSimulator.max_step, ev, n_ev, status, y_end,
+                     ph_end, w, hp, smp, stop_hops, ledger)
         todo = rows
         for j in np.flatnonzero((status != 0) & (status != 4)).tolist():
             if strict:
@@ -286,17 +278,7 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
             errors[todo[j]] = kb.STATUS[status[j]]
         done = status == 0
         ok = todo[done]
-        if m == n and bool(np.all(done)):  # every set done in one pass: one copy at most
-            if whole:
-                samples = smp
-            else:
-                samples = np.empty_like(smp)
-                samples[rows] = smp
-        else:
-            if samples is None:
-                samples = np.full((n, ends.shape[1], 6), np.nan)
-            samples[ok] = smp[done]
-        final[ok], final_phase[ok] = y_end[done, :4], ph_end[done]
+        final[ok], final_phase[ok], samples[ok] = y_end[done, :4], ph_end[done], smp[done]
         work[ok], hops[ok] = w[done], hp[done]
         for j, i in zip(np.flatnonzero(done).tolist(), ok.tolist()):
             events[i] = ev[j, :n_ev[j]].copy()
@@ -304,8 +286,6 @@ def _run(params: Sequence[HopperParams], laws: Sequence[TorqueLaw],
         cap *= 4
     if modes is None:
         cache.release()
-    if samples is None:
-        samples = np.full((n, ends.shape[1], 6), np.nan)
     return BatchResult(events, final, final_phase, work, hops, errors, samples)
 
 

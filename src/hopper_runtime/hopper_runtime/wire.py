@@ -12,7 +12,7 @@ aligned to its size from the start of the data. Every other subscriber, the reco
 like ``rosbags`` read them as the message; ``test_wire`` checks both ways against
 ``rclpy.serialization``. Data in any other encapsulation (big-endian, XCDR2) is decoded by
 ``rclpy.serialization``. Only flat messages are handled: a ``std_msgs/Header`` first, then
-primitive fields (LegSensors, HopperState, TorqueCommand).
+primitive fields (LegSensors, HopperState, TorqueCommand, AppliedTorque).
 """
 
 from __future__ import annotations

@@ -173,20 +173,21 @@ class CanBoard:
         configured rates (0 ms: not sent). The model is brought to ``now`` only when one is
         due: until then nothing leaves the board, and the next advance takes the same 1 ms
         steps, each with its control tick."""
-        if now < self.next_due() - 1e-9:
+        due = [(i, rate_ms, last, make) for i, a in enumerate(self.device.axes)
+               for rate_ms, last, make in ((a.heartbeat_msg_rate_ms, self.last_heartbeat,
+                                            self._heartbeat),
+                                           (a.encoder_msg_rate_ms, self.last_encoder,
+                                            self._encoder))
+               if rate_ms > 0 and now - last[i] >= rate_ms * 1e-3 - 1e-9]
+        if not due:
             return []
         self.device.advance(now)
         out = []
-        for i, a in enumerate(self.device.axes):
-            for rate_ms, last, make in ((a.heartbeat_msg_rate_ms, self.last_heartbeat,
-                                         self._heartbeat),
-                                        (a.encoder_msg_rate_ms, self.last_encoder,
-                                         self._encoder)):
-                if rate_ms > 0 and now - last[i] >= rate_ms * 1e-3 - 1e-9:
-                    # on the rate's grid, as the firmware's millisecond timer keeps it
-                    last[i] = now if last[i] == -math.inf else max(
-                        last[i] + rate_ms * 1e-3, now - rate_ms * 1e-3)
-                    out.append(make(i))
+        for i, rate_ms, last, make in due:
+            # on the rate's grid, as the firmware's millisecond timer keeps it
+            last[i] = now if last[i] == -math.inf else max(last[i] + rate_ms * 1e-3,
+                                                           now - rate_ms * 1e-3)
+            out.append(make(i))
         return out
 
     def next_due(self) -> float:

@@ -9,8 +9,10 @@ records it, fitted in interleaved rounds of the same run by
 - the path before (the stepwise replays, and the solver's LSMR steps with SciPy's damping
   term, ``BEFORE``), which is what ``./hopper identify`` did before the batch.
 
-Prints the medians, the ratios (the target is against the path before), the estimates'
-differences, each fit's residual and how many of its passes ran out of evaluations.
+The stepwise paths run in a process of their own (their pools forked from it, not from the
+process that times the batch). Prints the medians, the ratios (the target is against the path
+before), the estimates' differences, each fit's residual and how many of its passes ran out of
+evaluations.
 
 ``--converged`` instead fits the same bag on the batch path with both solvers (exact steps and
 damped LSMR steps), each once as ``./hopper identify`` stops it and once run on to tolerances
@@ -22,6 +24,7 @@ Run: python bench/bench_identify.py [rounds]   |   python bench/bench_identify.p
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import statistics
 import sys
 import time
@@ -51,6 +54,21 @@ def _bag():
     return rec
 
 
+def _stepwise_server(conn, rec, threads: int) -> None:
+    """The stepwise fits on request, in a process of its own: the solver's options in, (seconds,
+    fit) out, until None comes. Its pools fork, as a process's do by default here (a spawned
+    one's would spawn)."""
+    mp.set_start_method("fork", force=True)
+    identify(rec, HopperParams(), DEFAULT_FIT, max_hops=3, stepwise=True, workers=threads)
+    conn.send("ready")
+    while (options := conn.recv()) is not None:
+        ident.SOLVER, ident.WEIGHTS_FTOL = options
+        t0 = time.perf_counter()
+        fit = identify(rec, HopperParams(), DEFAULT_FIT, max_hops=4, stepwise=True,
+                       workers=threads)
+        conn.send((time.perf_counter() - t0, fit))
+
+
 def main() -> None:
     rounds = int(sys.argv[1]) if len(sys.argv) > 1 else 3
     rec = _bag()
@@ -60,13 +78,30 @@ def main() -> None:
              f"before (stepwise, damped LSMR), {threads} processes": (True, BEFORE)}
     times: dict[str, list[float]] = {name: [] for name in paths}
     fits = {}
-    for _ in range(rounds):
-        for name, (stepwise, options) in paths.items():
-            ident.SOLVER, ident.WEIGHTS_FTOL = options
-            t0 = time.perf_counter()
-            fits[name] = identify(rec, HopperParams(), DEFAULT_FIT, max_hops=4,
-                                  stepwise=stepwise, workers=threads)
-            times[name].append(time.perf_counter() - t0)
+    # the stepwise paths' pools fork a process of their own, never this one: a fork leaves
+    # this process's memory shared and copied on its next writes (page faults the batch fit
+    # after it would pay, and no fit of a user's has)
+    conn, child_end = mp.Pipe()
+    server = mp.get_context("spawn").Process(target=_stepwise_server,
+                                             args=(child_end, rec, threads))
+    server.start()
+    assert conn.recv() == "ready"
+    try:
+        for _ in range(rounds):
+            for name, (stepwise, options) in paths.items():
+                if stepwise:
+                    conn.send(options)
+                    seconds, fits[name] = conn.recv()
+                    times[name].append(seconds)
+                    continue
+                ident.SOLVER, ident.WEIGHTS_FTOL = options
+                t0 = time.perf_counter()
+                fits[name] = identify(rec, HopperParams(), DEFAULT_FIT, max_hops=4,
+                                      workers=threads)
+                times[name].append(time.perf_counter() - t0)
+    finally:
+        conn.send(None)
+        server.join()
     ident.SOLVER, ident.WEIGHTS_FTOL = solver
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"identification of {', '.join(DEFAULT_FIT)} from an 8 s run, 4 hops, {rounds} "

@@ -3,7 +3,11 @@ per point) computed by the batch path (`hopper_design.sweep.evaluate_batch`, wha
 ``./hopper sweep`` runs) and by the per-point path it replaced (`evaluate`, one point at a
 time on the single-run simulator), in interleaved rounds of the same run. The per-point path
 is timed in one process and over a process pool of as many workers as the engine has threads
-(the old ``./hopper sweep`` default), so the batch is compared with the same cores. Prints
+(the old ``./hopper sweep`` default), so the batch is compared with the same cores. The
+per-point path runs in a process of its own, started once: its pool's workers are forked from
+that process, never from the one that times the batch, whose memory the fork would leave
+shared and copied on its next writes (about 13,000 page faults, 10-30 ms, on the batch after
+each fork: a cost no sweep has). Prints
 the medians, the ratios against the target, the largest difference of the rows, and the batch
 kernel's throughput on the points' settling runs.
 
@@ -16,6 +20,7 @@ Run: python bench/bench_sweep.py [rounds]   |   python bench/bench_sweep.py --me
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
 import resource
 import statistics
 import sys
@@ -46,6 +51,21 @@ def _per_point(points, prm, gains, workers: int) -> list[dict]:
                              [DROP] * len(points), [DURATION] * len(points)))
 
 
+def _per_point_server(conn) -> None:
+    """The per-point path on request, in a process of its own: ``workers`` in, (seconds, rows)
+    out, until None comes. Its pools fork, as a process's do by default here (a spawned one's
+    would spawn)."""
+    mp.set_start_method("fork", force=True)
+    prm, gains = HopperParams(), LawConfig()
+    points = grid([parse_axis(a) for a in AXES])[:]
+    evaluate(points[0], prm, gains, DROP, 2.0)  # load the compiled engine
+    conn.send("ready")
+    while (workers := conn.recv()) is not None:
+        t0 = time.perf_counter()
+        rows = _per_point(points, prm, gains, workers)
+        conn.send((time.perf_counter() - t0, rows))
+
+
 def _largest_difference(a: list[dict], b: list[dict]) -> float:
     worst = 0.0
     for ra, rb in zip(a, b):
@@ -62,20 +82,27 @@ def speed(rounds: int) -> None:
     points = grid([parse_axis(a) for a in AXES])[:]
     threads = numba.get_num_threads()
     t0 = time.perf_counter()
+    conn, child_end = mp.Pipe()
+    server = mp.get_context("spawn").Process(target=_per_point_server, args=(child_end,))
+    server.start()
     evaluate_batch(points[:2], prm, gains, DROP, 2.0)  # compile, or load the compiled engine
-    evaluate(points[0], prm, gains, DROP, 2.0)
+    assert conn.recv() == "ready"
     print(f"engine ready in {time.perf_counter() - t0:.1f} s (compiled once, then cached)")
     times: dict[str, list[float]] = {"batch": [], "per-point, 1 process": [],
                                      f"per-point, {threads} processes": []}
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        batch = evaluate_batch(points, prm, gains, DROP, DURATION)
-        times["batch"].append(time.perf_counter() - t0)
-        for name, workers in ((f"per-point, {threads} processes", threads),
-                              ("per-point, 1 process", 1)):
+    try:
+        for _ in range(rounds):
             t0 = time.perf_counter()
-            single = _per_point(points, prm, gains, workers)
-            times[name].append(time.perf_counter() - t0)
+            batch = evaluate_batch(points, prm, gains, DROP, DURATION)
+            times["batch"].append(time.perf_counter() - t0)
+            for name, workers in ((f"per-point, {threads} processes", threads),
+                                  ("per-point, 1 process", 1)):
+                conn.send(workers)
+                seconds, single = conn.recv()
+                times[name].append(seconds)
+    finally:
+        conn.send(None)
+        server.join()
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"{len(points)} points x {DURATION:.0f} s, {rounds} interleaved rounds; medians:")
     for name, v in times.items():

@@ -100,7 +100,10 @@ def main() -> None:
                                       workers=threads)
                 times[name].append(time.perf_counter() - t0)
     finally:
-        conn.send(None)
+        try:
+            conn.send(None)
+        except OSError:  # the server is gone (its error is on stderr)
+            pass
         server.join()
     ident.SOLVER, ident.WEIGHTS_FTOL = solver
     med = {k: statistics.median(v) for k, v in times.items()}

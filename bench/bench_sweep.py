@@ -101,7 +101,10 @@ def speed(rounds: int) -> None:
                 seconds, single = conn.recv()
                 times[name].append(seconds)
     finally:
-        conn.send(None)
+        try:
+            conn.send(None)
+        except OSError:  # the server is gone (its error is on stderr)
+            pass
         server.join()
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"{len(points)} points x {DURATION:.0f} s, {rounds} interleaved rounds; medians:")

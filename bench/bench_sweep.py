@@ -6,10 +6,10 @@ is timed in one process and over a process pool of as many workers as the engine
 (the old ``./hopper sweep`` default), so the batch is compared with the same cores. The
 per-point path runs in a process of its own, started once: its pool's workers are forked from
 that process, never from the one that times the batch, whose memory the fork would leave
-shared and copied on its next writes (about 13,000 page faults, 10-30 ms, on the batch after
-each fork: a cost no sweep has). Prints
-the medians, the ratios against the target, the largest difference of the rows, and the batch
-kernel's throughput on the points' settling runs.
+shared and copied on its next writes (about 13,000 page faults on the batch after each fork,
+up to about 25 ms: a cost no sweep has). Prints the medians, the ratios against the target,
+the largest difference of the rows, and the batch kernel's throughput on the points' settling
+runs.
 
 ``--memory N`` instead runs an N-point sweep of short runs through ``sweep.run`` (the CSV
 written as chunks finish) and prints the peak resident memory at 1/4, 1/2 and all of it.

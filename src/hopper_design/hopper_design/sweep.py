@@ -549,6 +549,7 @@ def heatmaps(rows: Iterable[dict], axes: list[tuple[str, np.ndarray]], path: Pat
     for ax, (m, label) in zip(axs.flat, panels):
         z = np.array([[float(table.get((x, y), {}).get(m, "nan") or "nan") for x in xs]
                       for y in ys])
+        ax.set_facecolor("0.75")  # grey where a point has no value (NaN: no cycle, say)
         im = ax.pcolormesh(xs, ys, z, shading="nearest")
         fig.colorbar(im, ax=ax)
         if np.nanmax(stable, initial=0) > 0 and len(xs) > 1 and len(ys) > 1:
@@ -556,7 +557,7 @@ def heatmaps(rows: Iterable[dict], axes: list[tuple[str, np.ndarray]], path: Pat
                        linewidths=1.5)
         ax.set_xlabel(nx), ax.set_ylabel(ny), ax.set_title(label)
     fig.suptitle("Sweep of the paper's law; white line: edge of the stable region "
-                 "(largest Floquet multiplier below 1)")
+                 "(largest Floquet multiplier below 1); grey: no value")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

@@ -24,7 +24,6 @@ Run: python bench/bench_identify.py [rounds]   |   python bench/bench_identify.p
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import statistics
 import sys
 import time
@@ -33,6 +32,7 @@ from pathlib import Path
 import numba
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src" / "hopper_ident" / "test"))
+from baseline import forking, server
 from ident_synth import make_run
 
 import hopper_ident.identify as ident
@@ -56,9 +56,8 @@ def _bag():
 
 def _stepwise_server(conn, rec, threads: int) -> None:
     """The stepwise fits on request, in a process of its own: the solver's options in, (seconds,
-    fit) out, until None comes. Its pools fork, as a process's do by default here (a spawned
-    one's would spawn)."""
-    mp.set_start_method("fork", force=True)
+    fit) out, until None comes (:mod:`baseline`)."""
+    forking()
     identify(rec, HopperParams(), DEFAULT_FIT, max_hops=3, stepwise=True, workers=threads)
     conn.send("ready")
     while (options := conn.recv()) is not None:
@@ -78,15 +77,8 @@ def main() -> None:
              f"before (stepwise, damped LSMR), {threads} processes": (True, BEFORE)}
     times: dict[str, list[float]] = {name: [] for name in paths}
     fits = {}
-    # the stepwise paths' pools fork a process of their own, never this one: a fork leaves
-    # this process's memory shared and copied on its next writes (page faults the batch fit
-    # after it would pay, and no fit of a user's has)
-    conn, child_end = mp.Pipe()
-    server = mp.get_context("spawn").Process(target=_stepwise_server,
-                                             args=(child_end, rec, threads))
-    server.start()
-    assert conn.recv() == "ready"
-    try:
+    # the stepwise paths in a process of their own (baseline.py): this one is never forked
+    with server(_stepwise_server, rec, threads) as conn:
         for _ in range(rounds):
             for name, (stepwise, options) in paths.items():
                 if stepwise:
@@ -99,12 +91,6 @@ def main() -> None:
                 fits[name] = identify(rec, HopperParams(), DEFAULT_FIT, max_hops=4,
                                       workers=threads)
                 times[name].append(time.perf_counter() - t0)
-    finally:
-        try:
-            conn.send(None)
-        except OSError:  # the server is gone (its error is on stderr)
-            pass
-        server.join()
     ident.SOLVER, ident.WEIGHTS_FTOL = solver
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"identification of {', '.join(DEFAULT_FIT)} from an 8 s run, 4 hops, {rounds} "

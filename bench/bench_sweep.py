@@ -20,7 +20,6 @@ Run: python bench/bench_sweep.py [rounds]   |   python bench/bench_sweep.py --me
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import resource
 import statistics
 import sys
@@ -30,6 +29,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numba
+from baseline import forking, server
 
 from hopper_design.sweep import evaluate, evaluate_batch, grid, parse_axis, run
 from hopper_sim.batch import simulate_batch
@@ -53,9 +53,8 @@ def _per_point(points, prm, gains, workers: int) -> list[dict]:
 
 def _per_point_server(conn) -> None:
     """The per-point path on request, in a process of its own: ``workers`` in, (seconds, rows)
-    out, until None comes. Its pools fork, as a process's do by default here (a spawned one's
-    would spawn)."""
-    mp.set_start_method("fork", force=True)
+    out, until None comes (:mod:`baseline`)."""
+    forking()
     prm, gains = HopperParams(), LawConfig()
     points = grid([parse_axis(a) for a in AXES])[:]
     evaluate(points[0], prm, gains, DROP, 2.0)  # load the compiled engine
@@ -82,15 +81,11 @@ def speed(rounds: int) -> None:
     points = grid([parse_axis(a) for a in AXES])[:]
     threads = numba.get_num_threads()
     t0 = time.perf_counter()
-    conn, child_end = mp.Pipe()
-    server = mp.get_context("spawn").Process(target=_per_point_server, args=(child_end,))
-    server.start()
     evaluate_batch(points[:2], prm, gains, DROP, 2.0)  # compile, or load the compiled engine
-    assert conn.recv() == "ready"
-    print(f"engine ready in {time.perf_counter() - t0:.1f} s (compiled once, then cached)")
     times: dict[str, list[float]] = {"batch": [], "per-point, 1 process": [],
                                      f"per-point, {threads} processes": []}
-    try:
+    with server(_per_point_server) as conn:
+        print(f"engine ready in {time.perf_counter() - t0:.1f} s (compiled once, then cached)")
         for _ in range(rounds):
             t0 = time.perf_counter()
             batch = evaluate_batch(points, prm, gains, DROP, DURATION)
@@ -100,12 +95,6 @@ def speed(rounds: int) -> None:
                 conn.send(workers)
                 seconds, single = conn.recv()
                 times[name].append(seconds)
-    finally:
-        try:
-            conn.send(None)
-        except OSError:  # the server is gone (its error is on stderr)
-            pass
-        server.join()
     med = {k: statistics.median(v) for k, v in times.items()}
     print(f"{len(points)} points x {DURATION:.0f} s, {rounds} interleaved rounds; medians:")
     for name, v in times.items():

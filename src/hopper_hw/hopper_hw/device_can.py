@@ -168,17 +168,24 @@ class CanBoard:
         return [self._frame(i, ocan.TX_SDO, bytes([0]) + endpoint.to_bytes(2, "little")
                             + bytes([0]) + ocan.encode_sdo(ocan.SDO_WRITE, 0, kind, value)[4:])]
 
+    def _cyclic_slots(self):
+        """(axis, rate [ms], its list of last send times, frame maker) of every cyclic message
+        that is on (rate above 0 ms): each axis's heartbeat and encoder estimates."""
+        for i, a in enumerate(self.device.axes):
+            for rate_ms, last, make in ((a.heartbeat_msg_rate_ms, self.last_heartbeat,
+                                         self._heartbeat),
+                                        (a.encoder_msg_rate_ms, self.last_encoder,
+                                         self._encoder)):
+                if rate_ms > 0:
+                    yield i, rate_ms, last, make
+
     def cyclic(self, now: float) -> list[Frame]:
         """The frames due by ``now``: each axis's heartbeat and encoder estimates at their
         configured rates (0 ms: not sent). The model is brought to ``now`` only when one is
         due: until then nothing leaves the board, and the next advance takes the same 1 ms
         steps, each with its control tick."""
-        due = [(i, rate_ms, last, make) for i, a in enumerate(self.device.axes)
-               for rate_ms, last, make in ((a.heartbeat_msg_rate_ms, self.last_heartbeat,
-                                            self._heartbeat),
-                                           (a.encoder_msg_rate_ms, self.last_encoder,
-                                            self._encoder))
-               if rate_ms > 0 and now - last[i] >= rate_ms * 1e-3 - 1e-9]
+        due = [(i, rate_ms, last, make) for i, rate_ms, last, make in self._cyclic_slots()
+               if now - last[i] >= rate_ms * 1e-3 - 1e-9]
         if not due:
             return []
         self.device.advance(now)
@@ -192,10 +199,5 @@ class CanBoard:
 
     def next_due(self) -> float:
         """Wall time of the next cyclic frame."""
-        due = math.inf
-        for i, a in enumerate(self.device.axes):
-            for rate_ms, last in ((a.heartbeat_msg_rate_ms, self.last_heartbeat),
-                                  (a.encoder_msg_rate_ms, self.last_encoder)):
-                if rate_ms > 0:
-                    due = min(due, last[i] + rate_ms * 1e-3)
-        return due
+        return min((last[i] + rate_ms * 1e-3 for i, rate_ms, last, _ in self._cyclic_slots()),
+                   default=math.inf)

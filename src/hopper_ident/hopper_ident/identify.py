@@ -32,7 +32,7 @@ from hopper_ident.replay import (
     Trace,
     local_state,
     plan_replays,
-    replay_many,
+    replay_samples,
     replay_stepwise,
     require_hops,
     safe_replay,
@@ -107,9 +107,21 @@ class Evaluator:
         self.sigma = np.array(NOMINAL_SIGMA)
         self.stepwise = stepwise
         self.plan = plan_replays(rec, segments)
+        self._made: dict[bytes, HopperParams] = {}
+        self._gather()
 
     def params(self, theta: np.ndarray) -> HopperParams:
-        return self.base.replace(**{n: float(v) for n, v in zip(self.names, theta)})
+        """The model at the fitted values ``theta`` (ParameterError where they are invalid).
+        The last ones made are kept: most points of a Jacobian perturb an initial state only,
+        so they share the parameters (and one engine row) with the point it is taken at."""
+        key = np.asarray(theta, dtype=float).tobytes()
+        prm = self._made.get(key)
+        if prm is None:
+            prm = self.base.replace(**{n: float(v) for n, v in zip(self.names, theta)})
+            if len(self._made) >= 64:
+                self._made.clear()
+            self._made[key] = prm
+        return prm
 
     def segment_residuals(self, theta: np.ndarray, j: int) -> np.ndarray:
         a, b = self.segments[j]
@@ -136,29 +148,49 @@ class Evaluator:
         return np.concatenate([rz, rp])
 
     def residuals_many(self, thetas: Sequence[np.ndarray]) -> list[np.ndarray]:
-        """The whole residual vector of every theta: all hops of all of them in one batch."""
-        ng = len(self.names)
-        prms, segs, x0s, owner = [], [], [], []
-        bad = set()
+        """The whole residual vector of every theta: all hops of all of them in one batch, the
+        residuals taken from the engine's samples at once (as :meth:`_residuals` takes them
+        from each replay's trace, so bit for bit the same)."""
+        ng, hops = len(self.names), len(self.segments)
+        prms, good = [], []
         for t, theta in enumerate(thetas):
             try:
-                prm = self.params(theta[:ng])
+                prms.extend([self.params(theta[:ng])] * hops)
             except ParameterError:
-                bad.add(t)
                 continue
-            for j, seg in enumerate(self.segments):
-                prms.append(prm)
-                segs.append(seg)
-                x0s.append(State.from_array(theta[ng + 4 * j:ng + 4 * j + 4]))
-                owner.append(t)
-        good = len(thetas) - len(bad)
-        traces = iter(replay_many(prms, self.rec, segs, x0s, plan=self.plan.repeat(good)))
-        out = []
-        for t in range(len(thetas)):
-            out.append(np.concatenate([
-                np.full(2 * (b - a), MISS) if t in bad else self._residuals(next(traces), a, b)
-                for a, b in self.segments]))
+            good.append(t)
+        out = [np.full(len(self._meas), MISS) for _ in thetas]
+        if not good:
+            return out
+        x0s = np.concatenate([thetas[t][ng:] for t in good]).reshape(-1, 4)
+        samples, errors = replay_samples(prms, x0s, self.plan.repeat(len(good)))
+        width = samples.shape[1]
+        at = self._at[None, :] + (np.arange(len(good)) * hops * width)[:, None]
+        sigma = np.where(self._of_z, self.sigma[0], self.sigma[1])
+        res = (samples.reshape(-1, 6)[at, self._column] - self._meas) / sigma
+        for g, t in enumerate(good):
+            out[t] = res[g]
+            for j in range(hops):
+                if errors[g * hops + j] is not None:
+                    out[t][self._rows[j]] = MISS
         return out
+
+    def _gather(self) -> None:
+        """Where each residual's replayed value lies in one theta's block of the engine's
+        samples (flattened: hop j's piece k is row j * width + k), its column (z or p), the
+        measurement it is compared with and each hop's span of the residual vector."""
+        width = self.plan.ends.shape[1]
+        at, column, meas, rows, start = [], [], [], [], 0
+        for j, (a, b) in enumerate(self.segments):
+            k = np.arange(width)[self.plan.sample_index(j, b - a)][1:] + j * width
+            rows.append(slice(start, start + 2 * (b - a)))
+            start += 2 * (b - a)
+            at += [k, k]
+            column += [np.zeros(b - a, dtype=np.int64), np.full(b - a, 2)]
+            meas += [self.rec.z[a + 1:b + 1], self.rec.p[a + 1:b + 1]]
+        self._at, self._column = np.concatenate(at), np.concatenate(column)
+        self._meas, self._rows = np.concatenate(meas), rows
+        self._of_z = self._column == 0
 
 
 class _Jacobian:

@@ -178,25 +178,34 @@ def replay_many(params: Sequence[HopperParams], rec: Recording,
     anew at each, as :meth:`HybridSimulator.set_input` does. A replay the model refuses is
     None (without ``strict``; with it, the ModelError is raised). ``plan`` (of
     :func:`plan_replays` for these segments) saves building the pieces again."""
-    from hopper_sim.batch import sample_batch
-
-    n = len(params)
-    if n == 0:
+    if len(params) == 0:
         return []
     plan = plan if plan is not None else plan_replays(rec, segments)
-    res = sample_batch(params, [HELD] * n, x0, plan.ends, plan.inputs, t0=plan.t0,
-                       phases=None if phase0 is None else list(phase0), reselect=True,
-                       strict=strict, ledger=False)
-    assert res.samples is not None
+    samples, errors = replay_samples(params, x0, plan, phase0, strict)
     out: list[Trace | None] = []
     for j, (i0, i1) in enumerate(segments):
-        if res.errors[j] is not None:
+        if errors[j] is not None:
             out.append(None)
             continue
-        a = res.samples[j, :i1 - i0 + 1] if plan.take is None else res.samples[j, plan.take[j]]
+        a = samples[j, plan.sample_index(j, i1 - i0)]
         out.append(Trace(rec.t[i0:i1 + 1], a[:, 0], a[:, 1], a[:, 2], a[:, 3],
                          a[:, 4].astype(int), a[:, 5]))
     return out
+
+
+def replay_samples(params: Sequence[HopperParams], x0: Sequence[State], plan: Plan,
+                   phase0: Sequence[Phase | None] | None = None, strict: bool = False
+                   ) -> tuple[np.ndarray, list[str | None]]:
+    """The engine's batch behind :func:`replay_many`: the state at every piece's end (z, zdot,
+    p, pdot, phase, applied torque) of every replay (``plan.sample_index`` picks a segment's
+    samples), and None or why the model refused each."""
+    from hopper_sim.batch import sample_batch
+
+    res = sample_batch(params, [HELD] * len(params), x0, plan.ends, plan.inputs, t0=plan.t0,
+                       phases=None if phase0 is None else list(phase0), reselect=True,
+                       strict=strict, ledger=False)
+    assert res.samples is not None
+    return res.samples, res.errors
 
 
 @dataclass(frozen=True)
@@ -209,6 +218,10 @@ class Plan:
     inputs: np.ndarray
     t0: np.ndarray
     take: list[np.ndarray] | None = None
+
+    def sample_index(self, j: int, m: int) -> np.ndarray | slice:
+        """Which pieces of replay j end at its segment's m + 1 samples (the first: its start)."""
+        return slice(0, m + 1) if self.take is None else self.take[j]
 
     def repeat(self, k: int) -> Plan:
         """The plan for the same segments k times over, in that order."""

@@ -193,7 +193,7 @@ def replay_many(params: Sequence[HopperParams], rec: Recording,
     return out
 
 
-def replay_samples(params: Sequence[HopperParams], x0: Sequence[State], plan: Plan,
+def replay_samples(params: Sequence[HopperParams], x0: Sequence[State] | np.ndarray, plan: Plan,
                    phase0: Sequence[Phase | None] | None = None, strict: bool = False
                    ) -> tuple[np.ndarray, list[str | None]]:
     """The engine's batch behind :func:`replay_many`: the state at every piece's end (z, zdot,

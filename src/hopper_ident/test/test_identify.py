@@ -1,5 +1,6 @@
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from ident_synth import make_run
@@ -183,3 +184,39 @@ def test_the_fits_jacobian_is_scipys_sparse_difference_bit_for_bit():
     stored = got.tocoo()
     assert sorted(zip(stored.row.tolist(), stored.col.tolist())) == sorted(
         map(tuple, np.argwhere(pattern != 0).tolist()))
+
+
+@pytest.mark.parametrize("kind", ["simulator", "driver"])
+def test_a_batch_of_residual_vectors_is_each_vector_replayed_hop_by_hop(kind):
+    # the batch gathers every residual from the engine's samples at once: each vector must be
+    # the one its hops' own replays give, bit for bit, also where a model is invalid (every
+    # residual MISS) or one hop's start is refused (that hop's MISS, the others replayed);
+    # the driver's recording replays in pieces between sample and write times
+    from ident_synth import make_driver_run
+
+    from hopper_ident.identify import MISS, Evaluator
+    from hopper_ident.replay import local_state, require_hops
+
+    run, _ = make_run(TRUE, 2.4) if kind == "simulator" else make_driver_run(TRUE, 2.4)
+    rec = from_run(run, kind)
+    segs = require_hops(rec, 3)[:3]
+    ev = Evaluator(rec, HopperParams(), ("F_p", "c"), segs)
+    good = np.concatenate([[3.5, 8.0]] + [np.array(local_state(rec, a, TRUE)) for a, _ in segs])
+    other = good.copy()
+    other[0] = 4.0
+    other[2 + 4] += 1e-4      # hop 1's height
+    refused = good.copy()
+    refused[2 + 4 + 2] = HopperParams().p_min - 1e-3  # hop 1's nut below its stop
+    invalid = good.copy()
+    invalid[0] = -1.0         # a negative friction is no model
+    thetas = [good, other, refused, invalid]
+    batch = ev.residuals_many(thetas)
+    n1, n2 = 2 * (segs[0][1] - segs[0][0]), 2 * (segs[1][1] - segs[1][0])
+    for theta, r in zip(thetas, batch):
+        assert np.array_equal(r, np.concatenate([ev.segment_residuals(theta, j)
+                                                 for j in range(len(segs))]))
+    assert np.all(batch[3] == MISS) and np.all(batch[2][n1:n1 + n2] == MISS)
+    # the other hops of the refused vector are those of the vector it was made from
+    assert np.array_equal(batch[2][:n1], batch[0][:n1])
+    assert np.array_equal(batch[2][n1 + n2:], batch[0][n1 + n2:])
+    assert not np.array_equal(batch[0], batch[1])

@@ -55,7 +55,7 @@ if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
     exit 1
   }
   # The simulation engine's package first (pure Python: seconds), so that numba's compilation
-  # of the engine (once per build, about a minute of each core from nothing, seconds when its
+  # of the engine (once per build, about two minutes of one core from nothing, seconds when its
   # cache beside the installed module holds) runs beside the build of the other packages,
   # most of which is the message package's code generation and compilation: a fresh build
   # took 71 s and then the compilation 114 s, one after the other
@@ -66,14 +66,16 @@ if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
   # shellcheck disable=SC2086
   colcon_build --packages-select hopper_sim --packages-ignore $others >>log/colcon-build.txt 2>&1 \
     || build_failed
-  # the single-run and the batch entry points, one process each; the package's own setup
-  # script (the build beside rewrites the workspace's)
+  # the batch entry point, then the single run's, in one process: after the batch's the single
+  # run's compilation takes seconds (from an empty cache, alone: 108 s and then 18 s, 126 s of
+  # CPU, against 107 s side by side in two processes with 161 s of CPU, of the two cores the
+  # build beside needs too); the package's own setup script (the build beside rewrites the
+  # workspace's)
   # shellcheck disable=SC1091
   ( source .venv/bin/activate; set +u; source install/hopper_sim/share/hopper_sim/package.bash
     set -u
-    python -c "from hopper_sim.hybrid import warm_up; warm_up()" & single=$!
-    python -c "from hopper_sim.batch import warm_up; warm_up()" & batch=$!
-    rc=0; wait "$single" || rc=1; wait "$batch" || rc=1; exit "$rc" ) >log/engine-compile.txt 2>&1 &
+    python -c "from hopper_sim import batch, hybrid; batch.warm_up(); hybrid.warm_up()"
+  ) >log/engine-compile.txt 2>&1 &
   engine=$!
   # a failed build or a Ctrl-C stops the compilation too (a script's background job ignores
   # the terminal's SIGINT: without this it ran on, alone)

@@ -51,12 +51,10 @@ def _per_point(points, prm, gains, workers: int) -> list[dict]:
                              [DROP] * len(points), [DURATION] * len(points)))
 
 
-def _per_point_server(conn) -> None:
-    """The per-point path on request, in a process of its own: ``workers`` in, (seconds, rows)
-    out, until None comes (:mod:`baseline`)."""
+def _per_point_server(conn, points, prm, gains) -> None:
+    """The per-point path on request, in a process of its own, on the batch's points:
+    ``workers`` in, (seconds, rows) out, until None comes (:mod:`baseline`)."""
     forking()
-    prm, gains = HopperParams(), LawConfig()
-    points = grid([parse_axis(a) for a in AXES])[:]
     evaluate(points[0], prm, gains, DROP, 2.0)  # load the compiled engine
     conn.send("ready")
     while (workers := conn.recv()) is not None:
@@ -84,7 +82,7 @@ def speed(rounds: int) -> None:
     evaluate_batch(points[:2], prm, gains, DROP, 2.0)  # compile, or load the compiled engine
     times: dict[str, list[float]] = {"batch": [], "per-point, 1 process": [],
                                      f"per-point, {threads} processes": []}
-    with server(_per_point_server) as conn:
+    with server(_per_point_server, points, prm, gains) as conn:
         print(f"engine ready in {time.perf_counter() - t0:.1f} s (compiled once, then cached)")
         for _ in range(rounds):
             t0 = time.perf_counter()

@@ -290,13 +290,15 @@ class Device:
         cpr = self.config.counts_per_rev
         return math.floor(turns * cpr + 0.5) / cpr
 
-    def feedback(self, axis: int) -> tuple[float, float]:
+    def feedback(self, axis: int, ahead: float = 0.0) -> tuple[float, float]:
+        """Axis ``axis``'s encoder estimate [turn, turn/s] of the model now, its position
+        carried ``ahead`` s on with its velocity (where the estimate is of a moment to come)."""
         x = self.sim.state
         if axis == 0:
             lead = self.params.lead
-            return self._quantise(x.p / lead), x.pdot / lead
+            return self._quantise((x.p + x.pdot * ahead) / lead), x.pdot / lead
         scale = self.config.body_m_per_turn
-        return self._quantise(x.z / scale), x.zdot / scale
+        return self._quantise((x.z + x.zdot * ahead) / scale), x.zdot / scale
 
     # protocol -----------------------------------------------------------------------------------
     def handle_line(self, raw: bytes, now: float) -> bytes | None:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from hopper_hw import odrive_ascii as oa
@@ -83,6 +84,11 @@ class CanBoard:
         self.by_id = {i: (name, kind) for name, (i, kind) in endpoint_ids().items()}
         self.last_heartbeat = [-math.inf] * len(device.axes)
         self.last_encoder = [-math.inf] * len(device.axes)
+        # when a frame made now will be on the wire (the emulator's clock and its own delay
+        # to the send: emulator.serve_can), an encoder estimate is of that moment, carried on
+        # from the model's with its velocity; None: of the model's time
+        self.leave: Callable[[], float] | None = None
+        self.left = [0.0] * len(device.axes)  # the time each axis's last estimate is of
         self.counts = {"frames_in": 0, "frames_out": 0, "ignored": 0}
 
     def _frame(self, axis: int, cmd: int, data: bytes) -> Frame:
@@ -95,7 +101,9 @@ class CanBoard:
             self.device.active_errors(a), a.current_state, a.procedure_result, False)))
 
     def _encoder(self, i: int) -> Frame:
-        pos, vel = self.device.feedback(i)
+        t = self.device.t_phys
+        self.left[i] = self.leave() if self.leave is not None else t
+        pos, vel = self.device.feedback(i, self.left[i] - t)
         return self._frame(i, ocan.GET_ENCODER_ESTIMATES, ocan.encode_two_floats(pos, vel))
 
     def handle(self, frame: Frame, now: float) -> list[Frame]:
@@ -181,19 +189,28 @@ class CanBoard:
 
     def cyclic(self, now: float) -> list[Frame]:
         """The frames due by ``now``: each axis's heartbeat and encoder estimates at their
-        configured rates (0 ms: not sent). The model is brought to ``now`` only when one is
-        due: until then nothing leaves the board, and the next advance takes the same 1 ms
-        steps, each with its control tick."""
-        due = [(i, rate_ms, last, make) for i, rate_ms, last, make in self._cyclic_slots()
-               if now - last[i] >= rate_ms * 1e-3 - 1e-9]
-        if not due:
-            return []
-        self.device.advance(now)
+        configured rates (0 ms: not sent), each made at its own time on the rate's grid, as
+        the firmware's millisecond timer keeps it (can_simple.cpp:425-427: a message goes
+        when the tick has moved on by its rate, with the control loop's latest estimate).
+        The model is brought to each due time in turn, so an estimate is of the moment the
+        board's timer sent it, however late this process gets to it; a tick missed while
+        the process did not run is skipped, as the firmware sends one message, not a burst.
+        (Until one is due nothing leaves the board, and the next advance takes the same
+        1 ms steps, each with its control tick.)"""
+        due = []
+        for i, rate_ms, last, make in self._cyclic_slots():
+            rate = rate_ms * 1e-3
+            if last[i] == -math.inf:
+                at = now  # the first: the grid's phase from here
+            elif now - last[i] >= rate - 1e-9:
+                at = last[i] + rate * math.floor((now - last[i]) / rate + 1e-9)
+            else:
+                continue
+            due.append((at, i, last, make))
         out = []
-        for i, rate_ms, last, make in due:
-            # on the rate's grid, as the firmware's millisecond timer keeps it
-            last[i] = now if last[i] == -math.inf else max(last[i] + rate_ms * 1e-3,
-                                                           now - rate_ms * 1e-3)
+        for at, i, last, make in sorted(due, key=lambda d: d[0]):
+            self.device.advance(at)
+            last[i] = at
             out.append(make(i))
         return out
 

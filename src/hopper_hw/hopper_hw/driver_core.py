@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TypeVar
@@ -76,7 +77,8 @@ class LegDriver:
     counts: dict = field(default_factory=lambda: {
         "samples": 0, "reads_failed": 0, "zero_after_failed_read": 0, "link_lost": 0,
         "connects": 0, "timeouts": 0, "stale_stamp": 0, "device_disarmed": 0,
-        "foreign_publishers": 0, "refused_publishers": 0, "torques_written": 0})
+        "foreign_publishers": 0, "refused_publishers": 0, "torques_written": 0,
+        "torques_unechoed": 0})
     wall_ns: Callable[[], int] = time.time_ns  # the clock the sample stamps are on
 
     def __post_init__(self) -> None:
@@ -102,7 +104,10 @@ class LegDriver:
         self.recorder_ready = not c.wait_for_recorder
         self.told_waiting = False
         self.notices: list[tuple[str, str]] = []  # (level, text) for the node's logger
-        self.sent: list[tuple[int, float]] = []  # (wall ns, Nm) of each torque written
+        # (wall ns, Nm) of each torque written, in order, once its time is known; and those
+        # whose echo is awaited: (wall ns before the write, after it, Nm, the echo's bytes)
+        self.sent: list[tuple[int, float]] = []
+        self.unechoed: deque[tuple[int, int, float, bytes | None]] = deque()
         self.read_ns = 0  # wall ns of the last sample's encoder reading
         # whether the command topic's publishers are exactly the configured controller, and
         # whether another node publishes it (the node tells, from the ROS graph: writers());
@@ -123,13 +128,50 @@ class LegDriver:
     def _send(self, tau: float) -> None:
         """Write a torque to the device and note when it was written (for the node to
         publish: a replay of the run switches the torque there)."""
-        self.device.set_torque(tau)
-        self._written(tau)
+        before = self.wall_ns()
+        echo = self.device.set_torque(tau)
+        self._written(tau, before, echo)
 
-    def _written(self, tau: float) -> None:
-        """Note a torque the device now acts on: when, and how many in all."""
-        self.sent.append((self.wall_ns(), tau))
+    def _written(self, tau: float, before: int | None = None, echo: bytes | None = None) -> None:
+        """Note a torque the device now acts on, and how many in all. Its time is the echo's
+        where the transport gives one (:meth:`settle_writes`), else the host's after the
+        write."""
+        after = self.wall_ns()
         self.counts["torques_written"] += 1
+        if echo is None and not self.unechoed:
+            self.sent.append((after, tau))
+            return
+        self.unechoed.append((after if before is None else before, after, tau, echo))
+        self.settle_writes()
+
+    ECHO_WAIT_NS = 20_000_000  # a torque's echo is awaited this long, then the host's time
+
+    def settle_writes(self) -> None:
+        """Time the torques written whose echoes have come, each at its echo's: the moment
+        the command went out, when the board took it (the host's clock after the write runs
+        late by the sending thread's turn, 30-300 us measured over udp_multicast). One
+        whose echo has not come within ECHO_WAIT_NS, or that has none, keeps the host's
+        time; the times are released in the order of the writes."""
+        if not self.unechoed:
+            return
+        for echo, ns in self.device.torque_echoes():
+            i = next((k for k, (before, _, _, want) in enumerate(self.unechoed)
+                      if want == echo and ns >= before), None)
+            if i is None:
+                continue  # not a write awaited (the device's own zero while arming, ...)
+            for _ in range(i):  # written before it and not echoed: lost on the way back
+                self._host_time()
+            _, _, tau, _ = self.unechoed.popleft()
+            self.sent.append((ns, tau))
+        late = self.wall_ns() - self.ECHO_WAIT_NS
+        while self.unechoed and (self.unechoed[0][3] is None or self.unechoed[0][1] < late):
+            self._host_time()
+
+    def _host_time(self) -> None:
+        _, after, tau, echo = self.unechoed.popleft()
+        self.sent.append((after, tau))
+        if echo is not None:
+            self.counts["torques_unechoed"] += 1
 
     # connection ---------------------------------------------------------------------------------
     def connect(self, now: float) -> bool:

@@ -185,6 +185,7 @@ class Driver(Node):
                                    "arm_on_start may arm")
 
     def flush_notices(self, state_before: str) -> None:
+        self.core.settle_writes()
         for ns, tau in self.core.sent:
             self.pub_applied.publish(rc.APPLIED.encode(*split_ns(ns), FRAME, tau))
         self.core.sent.clear()

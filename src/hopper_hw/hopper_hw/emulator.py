@@ -29,6 +29,7 @@ import os
 import random
 import select
 import signal
+import statistics
 import sys
 import threading
 import time
@@ -39,6 +40,7 @@ from hopper_hw.device import Device, DeviceConfig
 
 DEFAULT_GROUP = "239.74.163.2"  # python-can's udp_multicast IPv4 group
 STALL = 0.01  # s: a gap between two turns of the serving loop longer than this is a stall
+TO_WIRE_BLOCK = 100  # estimates whose echoes correct the time a frame takes to the wire
 
 
 class DeviceClock:
@@ -279,6 +281,7 @@ def serve_can(args: argparse.Namespace, stop: list[int] | None = None,
     in ``stop`` (the board is appended to ``boards``, for a test that serves in a thread)."""
     import can
 
+    from hopper_hw import odrive_can as ocan
     from hopper_hw.device_can import CanBoard, Frame, endpoints_json
 
     device = make_device(args)
@@ -301,7 +304,7 @@ def serve_can(args: argparse.Namespace, stop: list[int] | None = None,
           f"{args.can_channel}, node ids {args.node_id} and {args.node_id + 1}", flush=True)
     stop = realtime(args) if stop is None else stop
     counts = board.counts  # the transport's counts beside the board's
-    counts.update(frames_dropped=0, frames_unsent=0, echoes=0)
+    counts.update(frames_dropped=0, frames_unsent=0, echoes=0, to_wire_us=0)
     # udp_multicast hands a sender its own frames back (python-can cannot turn that off); a
     # CAN controller never receives its own, so each is dropped as it comes back
     echoes: collections.Counter = collections.Counter()
@@ -325,32 +328,69 @@ def serve_can(args: argparse.Namespace, stop: list[int] | None = None,
             except can.CanError:
                 counts["frames_unsent"] += 1
 
+    # the motor's estimates sent over udp_multicast, oldest first: (frame, the time it was
+    # made for). Each estimate is of the moment its frame goes on the wire, as a board's is
+    # of its last control tick (8 kHz): this process's own time from making a frame to the
+    # send (some 20-60 us of Python on a shared 2-core host) is carried by the estimate's
+    # velocity. The echoes say how long that took: each block's median corrects it
+    made: collections.deque = collections.deque(maxlen=64)
+    motor_estimate = ocan.arbitration_id(args.node_id, ocan.GET_ENCODER_ESTIMATES)
+    to_wire = [0.0]  # s from making a frame to its kernel send time
+    late: list[float] = []  # this block's: echo time less the time made for
+    if loopback:
+        board.leave = lambda: clock.now() + to_wire[0]
+
+    def emit(upto: float) -> None:
+        """The cyclic frames due by ``upto``, each of the model at its own due time."""
+        if board.next_due() <= upto:
+            frames = board.cyclic(upto)
+            if loopback:
+                made.extend((f.arbitration_id, bytes(f.data), board.left[0]) for f in frames
+                            if f.arbitration_id == motor_estimate)
+            send(frames, clock.now())
+
+    def went(own: tuple[int, bytes], at: float) -> None:
+        """An echo, at ``at``, of a motor estimate of ours."""
+        while made and made[0][:2] != own:
+            made.popleft()  # (its echo lost)
+        if not made:
+            return
+        late.append(at - made.popleft()[2])
+        if len(late) == TO_WIRE_BLOCK:
+            to_wire[0] = max(0.0, to_wire[0] + statistics.median(late))
+            counts["to_wire_us"] = round(to_wire[0] * 1e6)
+            late.clear()
+
+    def take(msg) -> None:
+        """Every frame waiting, each at the time it came off the bus (its receive time), as a
+        board's CAN interrupt takes it (a frame handled when this loop gets to it would act
+        late by the loop's own work), after the cyclic frames the board's timer made before
+        it."""
+        while msg is not None:
+            now = clock.now()
+            at = now - max(time.time() - msg.timestamp, 0.0) if msg.timestamp else now
+            emit(at)
+            own = (msg.arbitration_id, bytes(msg.data))
+            if not msg.is_remote_frame and echoes[own] > 0:
+                echoes[own] -= 1
+                counts["echoes"] += 1
+                if own[0] == motor_estimate:
+                    went(own, at)
+            elif not msg.is_extended_id and not msg.is_error_frame:
+                if off_bus(now) or rng.random() < args.drop:
+                    counts["frames_dropped"] += 1
+                else:
+                    send(board.handle(Frame(msg.arbitration_id, bytes(msg.data),
+                                            msg.is_remote_frame), at), now)
+            msg = bus.recv(0.0)
+
     try:
         while not stop:
             now = clock.now()
             if args.duration is not None and now > args.duration:
                 break
-            wait = min(max(board.next_due() - now, 0.0), 0.0005)
-            msg = bus.recv(wait)
-            # every frame waiting is taken before the cyclic frames, each at the time it came
-            # off the bus (its receive time), as a board's CAN interrupt takes it: a frame
-            # handled when this loop gets to it would act late by the loop's own work
-            while msg is not None:
-                now = clock.now()
-                at = now - max(time.time() - msg.timestamp, 0.0) if msg.timestamp else now
-                own = (msg.arbitration_id, bytes(msg.data))
-                if not msg.is_remote_frame and echoes[own] > 0:
-                    echoes[own] -= 1
-                    counts["echoes"] += 1
-                elif not msg.is_extended_id and not msg.is_error_frame:
-                    if off_bus(now) or rng.random() < args.drop:
-                        counts["frames_dropped"] += 1
-                    else:
-                        send(board.handle(Frame(msg.arbitration_id, bytes(msg.data),
-                                                msg.is_remote_frame), at), now)
-                msg = bus.recv(0.0)
-            now = clock.now()
-            send(board.cyclic(now), now)
+            take(bus.recv(min(max(board.next_due() - now, 0.0), 0.0005)))
+            emit(clock.now())
     finally:
         bus.shutdown()
         print(f"emulator: {device.counts} {board.counts}", flush=True)

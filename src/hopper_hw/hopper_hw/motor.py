@@ -66,8 +66,17 @@ class MotorController(ABC):
     def disarm(self) -> None: ...
 
     @abstractmethod
-    def set_torque(self, torque: float) -> None:
-        """Send a torque [Nm] (finite, already limited by the driver); feeds the watchdog."""
+    def set_torque(self, torque: float) -> bytes | None:
+        """Send a torque [Nm] (finite, already limited by the driver); feeds the watchdog.
+        Returns the bytes the transport will echo once the command is on the wire (see
+        :meth:`torque_echoes`), or None where it gives no echo."""
+
+    def torque_echoes(self) -> list[tuple[bytes, int]]:
+        """The torque commands seen on the wire since the last call, in order: (the bytes
+        :meth:`set_torque` returned, wall ns of the frame's kernel receive time). A CAN bus
+        hands a sender its own frames back with the time they went out, which is when the
+        board took them; a serial port gives nothing."""
+        return []
 
     @abstractmethod
     def read(self) -> Reading | None:

@@ -39,6 +39,13 @@ class CanLink:
     thread; waits are on a condition the listener signals."""
 
     MAX_CYCLES = 8  # device cycles kept for a driver that was late (8 ms at 1 kHz)
+    PAIR_WINDOW = 0.0005  # s, half the estimates' 1 ms period: farther apart, not one cycle
+    MAX_ECHOES = 64  # torque frames' echoes kept until the driver takes them
+    # the interfaces that hand a sender its own frames, each at the time it went out:
+    # SocketCAN when asked (CAN_RAW_RECV_OWN_MSGS: a controller with IFF_ECHO echoes a frame
+    # once it was sent on the bus, the kernel otherwise as it queues it), python-can's
+    # virtual bus when asked, udp_multicast always (the multicast loop)
+    ECHOING = ("socketcan", "virtual", "udp_multicast")
 
     def __init__(self, interface: str, channel: str, node_id: int, bus: Any = None) -> None:
         if not 0 <= node_id <= 62:
@@ -54,17 +61,28 @@ class CanLink:
         self.counts = {"frames_in": 0, "frames_out": 0, "send_failed": 0}
         self.on_estimate: Callable[[], None] | None = None  # called at each cycle's pair
         # the device cycles not yet taken, oldest first: (motor estimate, body estimate,
-        # the motor estimate's kernel receive time [wall ns], its arrival [monotonic s])
-        self.cycles: deque[tuple[bytes, bytes, int, float]] = deque()
+        # the motor estimate's kernel receive time [wall ns] and arrival [monotonic s], the
+        # body estimate's)
+        self.cycles: deque[tuple[bytes, bytes, int, float, int, float]] = deque()
         self.cycles_dropped = 0  # cycles pushed out of a full queue (never taken)
-        self.partial: dict[int, tuple[bytes, int, float]] = {}  # this cycle's so far, by axis
+        self.unpaired = 0  # estimates whose partner of the cycle was lost (never taken)
+        # this cycle's so far, by axis: (data, kernel ns, arrival, the time they are paired by)
+        self.partial: dict[int, tuple[bytes, int, float, float]] = {}
+        # the motor node's Set_Input_Torque frames seen on the bus, this driver's own echoed
+        # back (data, kernel receive time [wall ns]), oldest first; udp_multicast hands every
+        # sender its frames back, SocketCAN and python-can's virtual bus when asked to
+        self.echoes: deque[tuple[bytes, int]] = deque(maxlen=self.MAX_ECHOES)
+        self.echoed = (interface in self.ECHOING if bus is None else
+                       bool(getattr(bus, "receive_own_messages", interface == "udp_multicast")))
 
     def open(self) -> None:
         import can
 
         if self._own:
             try:
-                self.bus = can.Bus(interface=self.interface, channel=self.channel)
+                own: dict[str, Any] = ({"receive_own_messages": True}
+                                       if self.interface in ("socketcan", "virtual") else {})
+                self.bus = can.Bus(interface=self.interface, channel=self.channel, **own)
             except (can.CanError, OSError, ValueError, ImportError) as exc:
                 self.bus = None
                 raise LinkError(f"cannot open CAN {self.interface} {self.channel}: "
@@ -74,6 +92,7 @@ class CanLink:
             self.sdo.clear()
             self.cycles.clear()
             self.partial.clear()
+            self.echoes.clear()
         self.notifier = can.Notifier(self.bus, [self._on_frame], timeout=0.05)
 
     def close(self) -> None:
@@ -98,26 +117,40 @@ class CanLink:
             if cmd == ocan.TX_SDO and len(data) >= 4:
                 self.sdo[(axis, ocan.decode_sdo(data)[1])] = (data[4:], now)
             whole = False
-            if cmd == ocan.GET_ENCODER_ESTIMATES:
+            if cmd == ocan.SET_INPUT_TORQUE and axis == AXIS0:
+                self.echoes.append((data, int(msg.timestamp * 1e9) if msg.timestamp else 0))
+            elif cmd == ocan.GET_ENCODER_ESTIMATES:
                 # a sample needs both: the motor's estimate and the body's of the same cycle
                 # (the board sends them one after the other; two boards, each in its own
                 # time); stamped with the motor frame's kernel receive time (SocketCAN and
-                # udp_multicast give it, in python-can's epoch seconds)
-                self.partial[axis] = (data, int(msg.timestamp * 1e9) if msg.timestamp else 0,
-                                      now)
+                # udp_multicast give it, in python-can's epoch seconds). A frame carries no
+                # cycle count, so the two are paired by their receive times: one whose
+                # partner came more than PAIR_WINDOW apart lost it on the way (else each
+                # later pair would join a motor estimate to the body's of the cycle before,
+                # off by a millisecond of motion, until another loss set them right)
+                ns = int(msg.timestamp * 1e9) if msg.timestamp else 0
+                at = ns * 1e-9 if ns else now
+                other = self.partial.get(AXIS1 - axis)
+                if other is not None and abs(at - other[3]) > self.PAIR_WINDOW:
+                    del self.partial[AXIS1 - axis]
+                    self.unpaired += 1
+                if axis in self.partial:
+                    self.unpaired += 1
+                self.partial[axis] = (data, ns, now, at)
                 if len(self.partial) == 2:
-                    (m, ns, t), (b, _, _) = self.partial[AXIS0], self.partial[AXIS1]
+                    (m, ns, t, _), (b, ns_b, t_b, _) = self.partial[AXIS0], self.partial[AXIS1]
                     self.partial.clear()
                     if len(self.cycles) == self.MAX_CYCLES:
                         self.cycles.popleft()
                         self.cycles_dropped += 1
-                    self.cycles.append((m, b, ns, t))
+                    self.cycles.append((m, b, ns, t, ns_b, t_b))
                     whole = True
             self.cond.notify_all()
         if whole and self.on_estimate:
             self.on_estimate()
 
-    def take_cycle(self, timeout: float) -> tuple[bytes, bytes, int, float] | None:
+    def take_cycle(self, timeout: float
+                   ) -> tuple[bytes, bytes, int, float, int, float] | None:
         """The oldest cycle not yet taken, waiting up to ``timeout`` s for one; None if none
         came."""
         end = time.monotonic() + timeout
@@ -132,6 +165,12 @@ class CanLink:
     def pending(self) -> int:
         with self.cond:
             return len(self.cycles)
+
+    def take_echoes(self) -> list[tuple[bytes, int]]:
+        with self.cond:
+            got = list(self.echoes)
+            self.echoes.clear()
+        return got
 
     def send(self, axis: int, cmd: int, data: bytes = b"", remote: bool = False) -> None:
         import can
@@ -210,8 +249,9 @@ class ODriveCan(MotorController):
         self.endpoints_path = endpoints
         self.endpoints: dict[str, tuple[int, str]] = {}
         # stale_reads: no new cycle when asked; estimates_skipped: cycles never read (too old,
-        # or pushed out of the queue)
-        self.counts = {"stale_reads": 0, "estimates_skipped": 0, "sdo_timeouts": 0}
+        # or pushed out of the queue); estimates_unpaired: ones whose partner was lost
+        self.counts = {"stale_reads": 0, "estimates_skipped": 0, "estimates_unpaired": 0,
+                       "sdo_timeouts": 0}
         self.dropped_seen = 0
 
     # plumbing -----------------------------------------------------------------------------------
@@ -332,8 +372,13 @@ class ODriveCan(MotorController):
         self.link.send(AXIS0, ocan.SET_AXIS_STATE, ocan.encode_u32s(oa.AXIS_STATE_IDLE))
         self.write_property(AXIS0, "axis0.config.enable_watchdog", False)
 
-    def set_torque(self, torque: float) -> None:
-        self.link.send(AXIS0, ocan.SET_INPUT_TORQUE, ocan.encode_torque(torque))
+    def set_torque(self, torque: float) -> bytes | None:
+        data = ocan.encode_torque(torque)
+        self.link.send(AXIS0, ocan.SET_INPUT_TORQUE, data)
+        return data if self.link.echoed else None
+
+    def torque_echoes(self) -> list[tuple[bytes, int]]:
+        return [(d, ns) for d, ns in self.link.take_echoes() if ns]
 
     def read(self) -> Reading | None:
         """The oldest device cycle not yet taken (both nodes' estimates of it), waiting up to
@@ -355,9 +400,14 @@ class ODriveCan(MotorController):
         dropped = self.link.cycles_dropped
         self.counts["estimates_skipped"] += dropped - self.dropped_seen
         self.dropped_seen = dropped
+        self.counts["estimates_unpaired"] = self.link.unpaired
         pos, vel = ocan.decode_two_floats(cycle[0], "Get_Encoder_Estimates")
         bpos, bvel = ocan.decode_two_floats(cycle[1], "Get_Encoder_Estimates")
-        return Reading(pos, vel, bpos, bvel, cycle[2])
+        ns, t, ns_b, t_b = cycle[2], cycle[3], cycle[4], cycle[5]
+        # the body's estimate carried to the motor's time with its own velocity (two boards:
+        # each sends in its own time), by their receive times
+        carry = (ns - ns_b) * 1e-9 if ns and ns_b else t - t_b
+        return Reading(pos, vel, bpos + bvel * carry, bvel, ns)
 
     def pending(self) -> int:
         """Device cycles received and not yet read."""

@@ -325,3 +325,72 @@ def test_after_a_late_driver_every_device_cycle_is_still_read_in_order(served):
     # thread longer than that (beside two busy loops: 2 skipped), one per millisecond beyond
     late = max(0.0, held - dev.STALE_ESTIMATE)
     assert dev.counts["estimates_skipped"] - skipped <= 1 + math.ceil(late / 0.001), held
+
+
+def test_estimates_are_paired_by_their_receive_times_and_a_lost_one_shifts_no_cycle():
+    """A frame carries no cycle count: the motor's and the body's estimates of a cycle are
+    paired by their kernel receive times. With cycle 3's motor estimate lost, every later
+    cycle still joins the two of the same cycle (paired by arrival alone, each would take
+    the body's of the cycle before, a millisecond of motion off, until another loss); a body
+    estimate that came 0.2 ms before the motor's is carried to it with its velocity."""
+    import can
+
+    from hopper_hw.motor_can import CanLink, ODriveCan
+
+    link = CanLink("virtual", "unused", 0)
+    dev = ODriveCan(link, "")
+    t0 = 1.8e9
+
+    def frame(node, cmd, data, at):
+        link._on_frame(can.Message(arbitration_id=ocan.arbitration_id(node, cmd), data=data,
+                                   is_extended_id=False, timestamp=at))
+
+    def estimate(node, pos, vel, at):
+        frame(node, ocan.GET_ENCODER_ESTIMATES, ocan.encode_two_floats(pos, vel), at)
+
+    for k in range(7):
+        at = t0 + k * 1e-3
+        if k != 3:
+            estimate(0, float(k), 0.0, at)
+        estimate(1, float(k), 0.0, at + 20e-6)
+    pairs = [(ocan.decode_two_floats(c[0], "m")[0], ocan.decode_two_floats(c[1], "b")[0])
+             for c in link.cycles]
+    assert pairs == [(k, k) for k in (0, 1, 2, 4, 5, 6)], pairs
+    assert link.unpaired == 1
+    # the body's estimate first, 0.2 ms before the motor's, moving at 2 turn/s
+    frame(0, ocan.HEARTBEAT, ocan.encode_heartbeat(ocan.Heartbeat(0, 8, 0, False)), t0)
+    link.cycles.clear()
+    estimate(1, 10.0, 2.0, t0 + 0.0100)
+    estimate(0, 10.0, 0.0, t0 + 0.0102)
+    r = dev.read()
+    assert r is not None and r.stamp_ns == int((t0 + 0.0102) * 1e9)
+    assert r.body_turns == pytest.approx(10.0 + 2.0 * 0.0002, abs=1e-5)
+
+
+
+def test_estimates_are_made_at_their_ticks_and_are_of_the_moment_they_leave():
+    """A cyclic estimate due at a tick is made with the model at that tick, however late the
+    loop comes to it (a torque frame that came after the tick then acts from its own time);
+    with ``leave`` (when the frame will be on the wire) its position is carried there with
+    its velocity, so that a driver that stamps it with its receive time has it right."""
+    dev, b = board()
+    for node in (4, 5):
+        sdo_write(b, "axis0.config.can.encoder_msg_rate_ms", "uint32", 1, 0.0, node=node)
+    b.cyclic(0.0)  # the grid's phase: ticks on whole milliseconds from here
+    dev.held = False  # the body let go: it falls
+    b.cyclic(0.0996)
+    frames = b.cyclic(0.1006)  # 0.6 ms late for the tick at 0.100
+    assert dev.t_phys == pytest.approx(0.100, abs=1e-12)
+    assert sorted(ocan.split_id(f.arbitration_id)[0] for f in frames
+                  if ocan.split_id(f.arbitration_id)[1] == ocan.GET_ENCODER_ESTIMATES) == [4, 5]
+    # the model carried on to a leave time 80 us after the tick: 80 us of the body's fall
+    b.leave = lambda: dev.t_phys + 8e-5
+    (f,) = [f for f in b.cyclic(0.101) if f.arbitration_id == ocan.arbitration_id(
+        5, ocan.GET_ENCODER_ESTIMATES)]
+    z_turns, v_turns = ocan.decode_two_floats(f.data, "x")
+    x = dev.sim.state
+    scale = DeviceConfig.body_m_per_turn
+    assert v_turns * scale == pytest.approx(x.zdot, rel=1e-6) and x.zdot < -0.3
+    cpr = DeviceConfig.counts_per_rev
+    assert z_turns == pytest.approx((x.z + x.zdot * 8e-5) / scale, abs=1.0 / cpr)
+    assert abs(z_turns - x.z / scale) > 0.5 * abs(x.zdot * 8e-5 / scale)

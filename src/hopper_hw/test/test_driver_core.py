@@ -2,6 +2,7 @@
 safety rules of the driver, each on its own."""
 
 import math
+import struct
 
 import pytest
 
@@ -384,3 +385,71 @@ def test_arms_only_as_the_sole_commander_and_a_foreign_publisher_disarms():
     assert not drv.command(0.5, 0.0, 0.002) and drv.state_name() == "disarmed"
     drv.arm("test", 0.003)
     assert drv.command(0.5, 0.0, 0.004)
+
+
+class EchoingAscii(ODriveAscii):
+    """The emulated board's device as a transport that echoes each torque command with the
+    time it went out (as a CAN bus hands a sender its own frames): the test says which echoes
+    come back, and when."""
+
+    def __init__(self, link, wall):
+        super().__init__(link)
+        self.wall = wall
+        self.back: list[tuple[bytes, int]] = []
+
+    def set_torque(self, torque):
+        super().set_torque(torque)
+        self.wall[0] += 1000  # the host's clock after the write: the sending thread's turn
+        return struct.pack("<f", torque)
+
+    def torque_echoes(self):
+        got, self.back = self.back, []
+        return got
+
+
+def test_torques_are_timed_by_their_echoes_in_the_order_written():
+    clock = Clock()
+    link = MemoryLink(Device(PRM), clock)
+    wall = [10**9]
+    dev = EchoingAscii(link, wall)
+    drv = LegDriver(dev, PRM, DriverConfig(command_timeout=0.02))
+    drv.writers(True, False, SOLE)
+    drv.wall_ns = lambda: wall[0]
+
+    def write(tau):
+        before = wall[0]
+        assert drv.command(tau, 0.001, clock.t)
+        return before
+
+    drv.tick(0.0)
+    drv.arm("test", 0.0)
+    drv.sent.clear()
+    b = write(0.8)
+    assert drv.sent == []  # awaited: its echo has not come
+    dev.back.append((struct.pack("<f", 0.8), b + 40))
+    drv.settle_writes()
+    assert drv.sent == [(b + 40, 0.8)]  # the echo's time, not the host's after the write
+    # an echo lost: that write keeps the host's time; the one after it gets its echo's;
+    # both in the order written
+    b1, b2 = write(0.5), write(0.6)
+    dev.back.append((struct.pack("<f", 0.6), b2 + 30))
+    drv.settle_writes()
+    assert drv.sent[1:] == [(b1 + 1000, 0.5), (b2 + 30, 0.6)], drv.sent
+    assert drv.counts["torques_unechoed"] == 1
+    # an echo from before a write (a zero the device itself sent while arming) is not its
+    # echo: the write waits, and after ECHO_WAIT_NS keeps the host's time
+    b3 = write(0.0)
+    dev.back.append((struct.pack("<f", 0.0), b3 - 500))
+    drv.settle_writes()
+    assert len(drv.sent) == 3
+    wall[0] += drv.ECHO_WAIT_NS + 1
+    drv.settle_writes()
+    assert drv.sent[3] == (b3 + 1000, 0.0) and drv.counts["torques_unechoed"] == 2
+    # a disarm's zero (no frame, no echo) comes after a write still awaited, not before it
+    b4 = write(0.7)
+    drv.disarm()
+    assert drv.sent[4:] == []
+    dev.back.append((struct.pack("<f", 0.7), b4 + 20))
+    drv.settle_writes()
+    assert [tau for _, tau in drv.sent[4:]] == [0.7, 0.0]
+    assert drv.sent[4][0] == b4 + 20 and drv.sent[5][0] >= drv.sent[4][0]

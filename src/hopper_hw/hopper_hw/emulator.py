@@ -331,7 +331,7 @@ def serve_can(args: argparse.Namespace, stop: list[int] | None = None,
     # the motor's estimates sent over udp_multicast, oldest first: (frame, the time it was
     # made for). Each estimate is of the moment its frame goes on the wire, as a board's is
     # of its last control tick (8 kHz): this process's own time from making a frame to the
-    # send (some 20-60 us of Python on a shared 2-core host) is carried by the estimate's
+    # send (45-70 us measured on a slow shared 2-core host) is carried by the estimate's
     # velocity. The echoes say how long that took: each block's median corrects it
     made: collections.deque = collections.deque(maxlen=64)
     motor_estimate = ocan.arbitration_id(args.node_id, ocan.GET_ENCODER_ESTIMATES)

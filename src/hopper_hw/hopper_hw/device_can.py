@@ -84,10 +84,10 @@ class CanBoard:
         self.by_id = {i: (name, kind) for name, (i, kind) in endpoint_ids().items()}
         self.last_heartbeat = [-math.inf] * len(device.axes)
         self.last_encoder = [-math.inf] * len(device.axes)
-        # when a frame made now will be on the wire (the emulator's clock and its own delay
-        # to the send: emulator.serve_can), an encoder estimate is of that moment, carried on
-        # from the model's with its velocity; None: of the model's time
-        self.leave: Callable[[], float] | None = None
+        # when axis i's frame made now will be on the wire (the emulator's clock and its own
+        # delay to the send: emulator.serve_can), an encoder estimate is of that moment,
+        # carried on from the model's with its velocity; None: of the model's time
+        self.leave: Callable[[int], float] | None = None
         self.left = [0.0] * len(device.axes)  # the time each axis's last estimate is of
         self.counts = {"frames_in": 0, "frames_out": 0, "ignored": 0}
 
@@ -102,7 +102,7 @@ class CanBoard:
 
     def _encoder(self, i: int) -> Frame:
         t = self.device.t_phys
-        self.left[i] = self.leave() if self.leave is not None else t
+        self.left[i] = self.leave(i) if self.leave is not None else t
         pos, vel = self.device.feedback(i, self.left[i] - t)
         return self._frame(i, ocan.GET_ENCODER_ESTIMATES, ocan.encode_two_floats(pos, vel))
 

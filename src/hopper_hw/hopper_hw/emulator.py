@@ -304,7 +304,7 @@ def serve_can(args: argparse.Namespace, stop: list[int] | None = None,
           f"{args.can_channel}, node ids {args.node_id} and {args.node_id + 1}", flush=True)
     stop = realtime(args) if stop is None else stop
     counts = board.counts  # the transport's counts beside the board's
-    counts.update(frames_dropped=0, frames_unsent=0, echoes=0, to_wire_us=0)
+    counts.update(frames_dropped=0, frames_unsent=0, echoes=0, to_wire_us=[0, 0])
     # udp_multicast hands a sender its own frames back (python-can cannot turn that off); a
     # CAN controller never receives its own, so each is dropped as it comes back
     echoes: collections.Counter = collections.Counter()
@@ -328,38 +328,42 @@ def serve_can(args: argparse.Namespace, stop: list[int] | None = None,
             except can.CanError:
                 counts["frames_unsent"] += 1
 
-    # the motor's estimates sent over udp_multicast, oldest first: (frame, the time it was
-    # made for). Each estimate is of the moment its frame goes on the wire, as a board's is
-    # of its last control tick (8 kHz): this process's own time from making a frame to the
-    # send (45-70 us measured on a slow shared 2-core host) is carried by the estimate's
+    # both nodes' estimates sent over udp_multicast, oldest first: (frame, the time it was
+    # made for, its axis). Each estimate is of the moment its frame goes on the wire, as a
+    # board's is of its last control tick (8 kHz): this process's own time from making a
+    # frame to the send (45-70 us for the motor's measured on a slow shared 2-core host, the
+    # body's some 40 us more: it goes after the motor's) is carried by the estimate's
     # velocity. The echoes say how long that took: each block's median corrects it
     made: collections.deque = collections.deque(maxlen=64)
-    motor_estimate = ocan.arbitration_id(args.node_id, ocan.GET_ENCODER_ESTIMATES)
-    to_wire = [0.0]  # s from making a frame to its kernel send time
-    late: list[float] = []  # this block's: echo time less the time made for
+    estimates = {ocan.arbitration_id(args.node_id + i, ocan.GET_ENCODER_ESTIMATES): i
+                 for i in range(len(device.axes))}
+    to_wire = [0.0] * len(device.axes)  # s from making a frame to its kernel send time
+    late: list[list[float]] = [[] for _ in device.axes]  # echo time less the time made for
     if loopback:
-        board.leave = lambda: clock.now() + to_wire[0]
+        board.leave = lambda i: clock.now() + to_wire[i]
 
     def emit(upto: float) -> None:
         """The cyclic frames due by ``upto``, each of the model at its own due time."""
         if board.next_due() <= upto:
             frames = board.cyclic(upto)
             if loopback:
-                made.extend((f.arbitration_id, bytes(f.data), board.left[0]) for f in frames
-                            if f.arbitration_id == motor_estimate)
+                made.extend((f.arbitration_id, bytes(f.data),
+                             board.left[estimates[f.arbitration_id]])
+                            for f in frames if f.arbitration_id in estimates)
             send(frames, clock.now())
 
     def went(own: tuple[int, bytes], at: float) -> None:
-        """An echo, at ``at``, of a motor estimate of ours."""
+        """An echo, at ``at``, of an estimate of ours."""
         while made and made[0][:2] != own:
             made.popleft()  # (its echo lost)
         if not made:
             return
-        late.append(at - made.popleft()[2])
-        if len(late) == TO_WIRE_BLOCK:
-            to_wire[0] = max(0.0, to_wire[0] + statistics.median(late))
-            counts["to_wire_us"] = round(to_wire[0] * 1e6)
-            late.clear()
+        i = estimates[own[0]]
+        late[i].append(at - made.popleft()[2])
+        if len(late[i]) == TO_WIRE_BLOCK:
+            to_wire[i] = max(0.0, to_wire[i] + statistics.median(late[i]))
+            counts["to_wire_us"] = [round(t * 1e6) for t in to_wire]
+            late[i].clear()
 
     def take(msg) -> None:
         """Every frame waiting, each at the time it came off the bus (its receive time), as a
@@ -374,7 +378,7 @@ def serve_can(args: argparse.Namespace, stop: list[int] | None = None,
             if not msg.is_remote_frame and echoes[own] > 0:
                 echoes[own] -= 1
                 counts["echoes"] += 1
-                if own[0] == motor_estimate:
+                if own[0] in estimates:
                     went(own, at)
             elif not msg.is_extended_id and not msg.is_error_frame:
                 if off_bus(now) or rng.random() < args.drop:

@@ -384,7 +384,7 @@ def test_estimates_are_made_at_their_ticks_and_are_of_the_moment_they_leave():
     assert sorted(ocan.split_id(f.arbitration_id)[0] for f in frames
                   if ocan.split_id(f.arbitration_id)[1] == ocan.GET_ENCODER_ESTIMATES) == [4, 5]
     # the model carried on to a leave time 80 us after the tick: 80 us of the body's fall
-    b.leave = lambda: dev.t_phys + 8e-5
+    b.leave = lambda i: dev.t_phys + 8e-5
     (f,) = [f for f in b.cyclic(0.101) if f.arbitration_id == ocan.arbitration_id(
         5, ocan.GET_ENCODER_ESTIMATES)]
     z_turns, v_turns = ocan.decode_two_floats(f.data, "x")

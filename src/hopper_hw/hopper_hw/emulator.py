@@ -373,7 +373,6 @@ def serve_can(args: argparse.Namespace, stop: list[int] | None = None,
         while msg is not None:
             now = clock.now()
             at = now - max(time.time() - msg.timestamp, 0.0) if msg.timestamp else now
-            emit(at)
             own = (msg.arbitration_id, bytes(msg.data))
             if not msg.is_remote_frame and echoes[own] > 0:
                 echoes[own] -= 1
@@ -381,6 +380,7 @@ def serve_can(args: argparse.Namespace, stop: list[int] | None = None,
                 if own[0] in estimates:
                     went(own, at)
             elif not msg.is_extended_id and not msg.is_error_frame:
+                emit(at)
                 if off_bus(now) or rng.random() < args.drop:
                     counts["frames_dropped"] += 1
                 else:

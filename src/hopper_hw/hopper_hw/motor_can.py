@@ -61,9 +61,9 @@ class CanLink:
         self.counts = {"frames_in": 0, "frames_out": 0, "send_failed": 0}
         self.on_estimate: Callable[[], None] | None = None  # called at each cycle's pair
         # the device cycles not yet taken, oldest first: (motor estimate, body estimate,
-        # the motor estimate's kernel receive time [wall ns] and arrival [monotonic s], the
-        # body estimate's)
-        self.cycles: deque[tuple[bytes, bytes, int, float, int, float]] = deque()
+        # the motor estimate's kernel receive time [wall ns] and arrival [monotonic s], and
+        # how long after the body's it came [s])
+        self.cycles: deque[tuple[bytes, bytes, int, float, float]] = deque()
         self.cycles_dropped = 0  # cycles pushed out of a full queue (never taken)
         self.unpaired = 0  # estimates whose partner of the cycle was lost (never taken)
         # this cycle's so far, by axis: (data, kernel ns, arrival, the time they are paired by)
@@ -138,19 +138,18 @@ class CanLink:
                     self.unpaired += 1
                 self.partial[axis] = (data, ns, now, at)
                 if len(self.partial) == 2:
-                    (m, ns, t, _), (b, ns_b, t_b, _) = self.partial[AXIS0], self.partial[AXIS1]
+                    (m, ns, t, at_m), (b, _, _, at_b) = self.partial[AXIS0], self.partial[AXIS1]
                     self.partial.clear()
                     if len(self.cycles) == self.MAX_CYCLES:
                         self.cycles.popleft()
                         self.cycles_dropped += 1
-                    self.cycles.append((m, b, ns, t, ns_b, t_b))
+                    self.cycles.append((m, b, ns, t, at_m - at_b))
                     whole = True
             self.cond.notify_all()
         if whole and self.on_estimate:
             self.on_estimate()
 
-    def take_cycle(self, timeout: float
-                   ) -> tuple[bytes, bytes, int, float, int, float] | None:
+    def take_cycle(self, timeout: float) -> tuple[bytes, bytes, int, float, float] | None:
         """The oldest cycle not yet taken, waiting up to ``timeout`` s for one; None if none
         came."""
         end = time.monotonic() + timeout
@@ -403,11 +402,9 @@ class ODriveCan(MotorController):
         self.counts["estimates_unpaired"] = self.link.unpaired
         pos, vel = ocan.decode_two_floats(cycle[0], "Get_Encoder_Estimates")
         bpos, bvel = ocan.decode_two_floats(cycle[1], "Get_Encoder_Estimates")
-        ns, t, ns_b, t_b = cycle[2], cycle[3], cycle[4], cycle[5]
-        # the body's estimate carried to the motor's time with its own velocity (two boards:
-        # each sends in its own time), by their receive times
-        carry = (ns - ns_b) * 1e-9 if ns and ns_b else t - t_b
-        return Reading(pos, vel, bpos + bvel * carry, bvel, ns)
+        # the body's estimate carried to the motor's receive time with its own velocity (two
+        # boards: each sends in its own time)
+        return Reading(pos, vel, bpos + bvel * cycle[4], bvel, cycle[2])
 
     def pending(self) -> int:
         """Device cycles received and not yet read."""

@@ -147,8 +147,19 @@ def test_controller_killed_mid_stance_then_restarted(tmp_path):
         # back on the participant's lease, 20 s in Fast DDS, would still fail)
         degraded_after = time.monotonic() - wall_kill
         assert degraded_after < 2 * LEASE, degraded_after
-        t_last = max(_t(c) for c in commands)  # the last sample the controller answered
-        assert t_last >= t_kill - 0.005, (t_last, t_kill)
+        # the last sample the controller answered, from the plant's own record: a sample
+        # carries the torque commanded for the period that ends there, so an answer to the
+        # sample at t is in the one at t + dt (zero from the first period without one). The
+        # commands this process heard need not be all of them: a dying writer's last ones
+        # can miss a lagging reader (on a loaded host it lost the last 0.29 s once), so
+        # those it heard are only checked against the plant's record
+        dt = 1.0 / float(load_yaml_section(cfg, "plant")["control_rate"])
+        by_time = {round(_t(m), 6): m for m in sensors}
+        t_last = max(_t(m) for m in sensors if m.commanded_torque != 0.0) - dt
+        assert t_kill - 0.005 <= t_last <= t_kill + 1e-6, (t_last, t_kill)
+        heard = [c for c in commands if _t(c) <= t_last + 1e-6]
+        assert heard and all(by_time[round(_t(c) + dt, 6)].commanded_torque == c.torque
+                             for c in heard if round(_t(c) + dt, 6) in by_time)
         before = _apexes(truth, t_kill - 1.0, t_kill)
         assert before, (t_kill, _t(truth[0]))
         # restart at once: the hopper sinks while a new Python node starts and is discovered

@@ -45,6 +45,9 @@ class Recording:
     source: str
     plant: str                 # simulation | hardware | unknown
     bag_params: HopperParams   # the model the recording plant reported on /hopper/plant_info
+    # s since the first sample, on the grid (the replay's clock: a hardware bag's stamps are
+    # wall-clock times near 1.8e9 s, where a double resolves only 2.4e-7 s, so the event
+    # times and the torque's pieces of a replay on them were rounded to that)
     t: np.ndarray
     z: np.ndarray
     p: np.ndarray
@@ -61,6 +64,7 @@ class Recording:
     pieces_t: np.ndarray | None = None     # end time of each piece
     pieces_u: np.ndarray | None = None     # torque over each piece
     sample_piece: np.ndarray | None = None  # piece ending at sample k (-1 for sample 0)
+    t_origin: float = 0.0      # the first sample's stamp [s]: ``t`` + this is the bag's time
 
     @property
     def duration(self) -> float:
@@ -94,15 +98,16 @@ def from_run(run: Run, bag: str) -> Recording:
     dt = np.diff(run.t)
     lost = gaps(run)  # a lost sample leaves a period whose torque is unknown
     grid = HW_GRID if run.plant == "hardware" else round(float(np.median(dt)), 6)
-    t = run.t[0] + np.rint((run.t - run.t[0]) / grid) * grid
-    shift = t - run.t
+    t = np.rint((run.t - run.t[0]) / grid) * grid
+    shift = t - (run.t - run.t[0])
     steps = np.rint(np.diff(t) / grid).astype(int)
     if np.any(steps < 1):
         raise ReplayError(f"{bag}: {int(np.sum(steps < 1))} sensor samples closer than {grid} s "
                           "to the one before (duplicated stamps?)")
     rec = Recording(bag, run.plant, run.params, t, run.z + zdot * shift,
                     run.p + run.omega * run.params.r * shift, run.omega,
-                    np.asarray(given[1:], dtype=float), phase, zdot, apexes, lost, grid, steps)
+                    np.asarray(given[1:], dtype=float), phase, zdot, apexes, lost, grid, steps,
+                    t_origin=float(run.t[0]))
     if run.applied is not None and len(run.applied):
         rec = with_writes(rec, run.t[0], run.applied)
     return rec

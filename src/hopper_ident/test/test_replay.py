@@ -68,6 +68,27 @@ def test_a_driver_run_replays_with_each_torque_from_the_time_it_was_written():
     assert np.max(np.abs(off.z - truth[:, 0])) > 1e-5
 
 
+def test_a_bag_stamped_with_wall_clock_times_replays_on_its_own_clock():
+    # a hardware bag's stamps are near 1.8e9 s, where a double resolves only 2.4e-7 s: a replay
+    # run on them rounded its torque's pieces and its event times to that, and the trajectory
+    # jumped by up to 0.3 um when a parameter moved by a few ppm (the fit's finite differences
+    # then pointed nowhere). The recording counts time from its first sample instead
+    run, truth = make_driver_run(PRM, 1.5, t0=1.8e9)
+    rec = from_run(run, "driver")
+    assert rec.t[0] == 0.0 and rec.t_origin == run.t[0]
+    tr = replay(PRM, rec, 0, len(rec.t) - 1, State.from_array(truth[0]), Phase.FLIGHT)
+    np.testing.assert_allclose(tr.z, truth[:, 0], atol=1e-9)
+    np.testing.assert_allclose(tr.p, truth[:, 2], atol=1e-9)
+    # smooth in the parameters: the replay moves in proportion to a small change of one
+    x0 = State.from_array(truth[0])
+    z = [replay(dataclasses.replace(PRM, F_z=PRM.F_z * (1 + e)), rec, 0, len(rec.t) - 1, x0,
+                Phase.FLIGHT).z for e in (0.0, 2e-6, 4e-6)]
+    d1, d2 = z[1] - z[0], z[2] - z[1]
+    assert np.max(np.abs(d1)) > 1e-10
+    assert np.max(np.abs(d2 - d1)) < 1e-2 * np.max(np.abs(d1)), (np.max(np.abs(d2 - d1)),
+                                                               np.max(np.abs(d1)))
+
+
 def test_the_lag_search_finds_no_lag_in_a_simulator_run(recorded):
     rec, _ = recorded
     lag, errs = input_lag(rec, PRM, hop_segments(rec))

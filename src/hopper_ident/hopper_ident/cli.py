@@ -29,10 +29,10 @@ def add_subcommands(sub: argparse._SubParsersAction, default_config) -> None:
     i.add_argument("--params", help="model YAML the fit starts from and writes back into "
                                     "(default: the embedded configuration)")
     i.add_argument("--out", help="identified configuration YAML (default: <bag>_identified.yaml)")
-    i.add_argument("--max-hops", type=int, default=12,
-                   help="fit the first N complete hops (default: 12; more narrow the intervals "
-                        "and cost time linearly: on 2 cores about 1.5 s per hop of a simulator "
-                        "bag, 2-3 s of a hardware bag, with three starts)")
+    i.add_argument("--max-hops", type=int, default=30,
+                   help="fit the first N complete hops (default: 30, every hop of a 12 s run; "
+                        "more narrow the intervals and cost time linearly: on 2 cores about "
+                        "0.1-0.3 s per hop, with three starts)")
     i.add_argument("--workers", type=int, help="local processes (default: up to 4 cores)")
     i.add_argument("--starts", type=int,
                    help="fits at most (default: 3, range 1-16): from the --params values, and "

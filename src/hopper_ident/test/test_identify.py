@@ -3,7 +3,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from ident_synth import make_run
+from ident_synth import make_driver_run, make_run
 
 from hopper_ident.identify import DEFAULT_FIT, IdentifyError, check_names, identify
 from hopper_ident.replay import from_run
@@ -32,6 +32,19 @@ def test_friction_and_damping_are_recovered_from_quantised_sensors(fit):
     assert fit.rms_before[0] > 30 * fit.rms_after[0]
     assert fit.lag == 0
     assert fit.exhausted == 0  # both passes stopped on the solver's tolerances
+
+
+def test_a_driver_bag_with_wall_clock_stamps_is_fitted_as_closely_as_one_from_zero():
+    # a hardware bag is stamped near 1.8e9 s: replayed on those times the fit's residuals were
+    # rough at the scale of its finite differences, and this exact driver-like run's fit
+    # ended 2.4 % off with 2.5 um of residual, against under 0.01 % on the run stamped from 12 s
+    run, _ = make_driver_run(TRUE, 6.0, t0=1.8e9)
+    fit = identify(from_run(run, "driver"), HopperParams(), DEFAULT_FIT, max_hops=12)
+    for name in DEFAULT_FIT:
+        truth, est = getattr(TRUE, name), fit.estimate[name]
+        assert abs(est - truth) < 1e-3 * truth, (name, est, truth)
+    # what is left: the stamps' own rounding (2.4e-7 s) moving each position to its grid time
+    assert fit.rms_after[0] < 3e-7, fit.rms_after
 
 
 def test_a_fit_that_runs_out_of_evaluations_says_so(monkeypatch):

@@ -134,15 +134,14 @@ class LegDriver:
 
     def _written(self, tau: float, before: int | None = None, echo: bytes | None = None) -> None:
         """Note a torque the device now acts on, and how many in all. Its time is the echo's
-        where the transport gives one (:meth:`settle_writes`), else the host's after the
-        write."""
+        where the transport gives one (:meth:`settle_writes`, called by the node before it
+        publishes the writes), else the host's after the write."""
         after = self.wall_ns()
         self.counts["torques_written"] += 1
         if echo is None and not self.unechoed:
             self.sent.append((after, tau))
             return
         self.unechoed.append((after if before is None else before, after, tau, echo))
-        self.settle_writes()
 
     ECHO_WAIT_NS = 20_000_000  # a torque's echo is awaited this long, then the host's time
 

@@ -111,6 +111,9 @@ class CanLink:
         if axis not in (AXIS0, AXIS1):
             return
         now, data = time.monotonic(), bytes(msg.data)
+        # the frame's kernel receive time [wall ns] (SocketCAN and udp_multicast give it, in
+        # python-can's epoch seconds; 0: none)
+        ns = int(msg.timestamp * 1e9) if msg.timestamp else 0
         with self.cond:
             self.counts["frames_in"] += 1
             self.latest[(axis, cmd)] = (data, now)
@@ -118,17 +121,15 @@ class CanLink:
                 self.sdo[(axis, ocan.decode_sdo(data)[1])] = (data[4:], now)
             whole = False
             if cmd == ocan.SET_INPUT_TORQUE and axis == AXIS0:
-                self.echoes.append((data, int(msg.timestamp * 1e9) if msg.timestamp else 0))
+                self.echoes.append((data, ns))
             elif cmd == ocan.GET_ENCODER_ESTIMATES:
                 # a sample needs both: the motor's estimate and the body's of the same cycle
                 # (the board sends them one after the other; two boards, each in its own
-                # time); stamped with the motor frame's kernel receive time (SocketCAN and
-                # udp_multicast give it, in python-can's epoch seconds). A frame carries no
+                # time); stamped with the motor frame's kernel receive time. A frame carries no
                 # cycle count, so the two are paired by their receive times: one whose
                 # partner came more than PAIR_WINDOW apart lost it on the way (else each
                 # later pair would join a motor estimate to the body's of the cycle before,
                 # off by a millisecond of motion, until another loss set them right)
-                ns = int(msg.timestamp * 1e9) if msg.timestamp else 0
                 at = ns * 1e-9 if ns else now
                 other = self.partial.get(AXIS1 - axis)
                 if other is not None and abs(at - other[3]) > self.PAIR_WINDOW:

@@ -367,7 +367,6 @@ def test_estimates_are_paired_by_their_receive_times_and_a_lost_one_shifts_no_cy
     assert r.body_turns == pytest.approx(10.0 + 2.0 * 0.0002, abs=1e-5)
 
 
-
 def test_estimates_are_made_at_their_ticks_and_are_of_the_moment_they_leave():
     """A cyclic estimate due at a tick is made with the model at that tick, however late the
     loop comes to it (a torque frame that came after the tick then acts from its own time);

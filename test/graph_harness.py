@@ -19,7 +19,12 @@ from pathlib import Path
 
 import pytest
 
+from hopper_runtime.dds import use_profile
 from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, kill_with_stacks
+
+# this process's participants and what it starts (nodes, ros2, ./hopper) read the DDS profile
+# that the nodes and the launcher read themselves (hopper_runtime/fastdds.xml)
+use_profile()
 
 # A test whose graph runs on wall-clock time (the hardware driver against its emulated board,
 # the realtime plant). ``./hopper test`` runs the others on pytest-xdist, then these in one

@@ -190,6 +190,9 @@ def run(args: argparse.Namespace) -> int:
     if not cfg.exists():
         print(f"hopper run: error: no such parameter file: {cfg}", file=sys.stderr)
         return 2
+    from hopper_runtime.dds import use_profile
+
+    use_profile()  # this process's listener and the nodes it starts (they inherit it)
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), PYTHONUNBUFFERED="1",
                # synchronous publishing skips a thread hop per message: about 1.4x the
                # lockstep rate here (bench/bench_graph.py); a user's own setting wins

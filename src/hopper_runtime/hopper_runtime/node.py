@@ -271,9 +271,11 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    from hopper_runtime.dds import use_profile
     from hopper_runtime.loop import HotLoop, check_rclpy
 
     stop: list[int] = []
+    use_profile()  # before the process's first participant: Fast DDS reads it then
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))

@@ -3,8 +3,8 @@
      Fast DDS 2.14's defaults that cost seconds on a graph that starts and stops often.
      - A participant announces itself every 0.5 s, not every 3 s. A participant that misses
        another's first announcements (one that started a moment before it) otherwise learns of
-       it only at the next periodic one: a reader then matched a writer about 3 s after both
-       were up (measured: the launcher's /diagnostics reader, in about half of all runs).
+       it only at the next periodic one: the launcher's /diagnostics reader was matched about
+       3 s late in six of seven 2 s runs, in none of four with this file.
      - A reliable writer sends a heartbeat every 0.1 s, not every 3 s. A reader acknowledges
        what it got when it hears one, so a writer of a low-rate topic (/diagnostics, the hop
        summaries) that waits at exit until every reader has acknowledged its last messages

@@ -473,9 +473,9 @@ def test_controller_killed_zero_torque_then_driver_killed_device_watchdog(tmp_pa
         assert g.spin_until(lambda: _stamp(sensors[-1]) > t_zero + 0.3, timeout=5)
         # the host timeout (20 ms) plus the stalls of this shared machine: up to ~0.1 s seen on
         # a quiet host, 0.21 s in a fresh clone's suite while the host starved the VM (a loop of
-        # 1.2 s of CPU took 3.2 s). A driver without the timeout never zeroes the torque: it
-        # goes on sending the last command, which feeds the device's watchdog
-        assert t_zero - t_kill < 0.3, t_zero - t_kill
+        # 1.2 s of CPU took 3.2 s). The bound stays under the device's watchdog (WATCHDOG), which
+        # is what would end the torque of a driver without the timeout
+        assert t_zero - t_kill < 0.25, t_zero - t_kill
         assert all(s.motor_torque == 0.0 for s in after() if _stamp(s) > t_zero)
         g.kill(procs["driver"])  # the driver dies too: nobody feeds the device's watchdog
         t_dead = time.monotonic()

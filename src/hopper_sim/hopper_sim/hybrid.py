@@ -148,6 +148,7 @@ class HybridSimulator:
     max_step = 0.01  # s; grid step (bounds grazing between grid points and the series length)
 
     def __init__(self, params: HopperParams, law: TorqueLaw | None = None) -> None:
+        _load_engine()
         self.law = law if law is not None else TorqueLaw.held()
         self._law = law_array(self.law)
         self.set_params(params)
@@ -259,9 +260,27 @@ class HybridSimulator:
         return new_events
 
 
+_loaded = False
+
+
+def _load_engine() -> None:
+    """Every single-run entry point of the engine compiled or loaded from numba's cache, once
+    per process, before its first simulator runs: an entry point loads on its first call, and
+    the first mode built in a run (at the first touchdown) loaded ``build_pending`` then, a
+    stall of 40-100 ms in the middle of a realtime loop (the emulated board's, the realtime
+    plant's) or of the height law's first prediction."""
+    global _loaded
+    if not _loaded:
+        _loaded = True
+        warm_up()
+
+
 def warm_up() -> None:
-    """Compile the engine's single-run entry points into numba's cache beside the installed
-    module (the set-up does it after a build, so that no node compiles them at its start)."""
+    """Compile the engine's single-run entry points, or load them from numba's cache beside the
+    installed module (the set-up compiles them after a build, so that no node compiles them at
+    its start; the first simulator of a process loads them, :func:`_load_engine`)."""
+    global _loaded
+    _loaded = True
     prm = HopperParams()
     for law in (TorqueLaw.held(), TorqueLaw.paper(prm, 1.2, 80.0, 10.0)):
         sim = HybridSimulator(prm, law)

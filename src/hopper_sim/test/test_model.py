@@ -262,3 +262,42 @@ def test_inside_one_mode_the_engine_is_the_matrix_exponential_of_the_model(phase
     t = 0.15 if phase == Phase.FLIGHT else 0.02
     assert sim.advance(t) == [] and sim.mode_key[3] == "law"
     assert_allclose(np.array(sim.state), (expm(A * t) @ y0)[:4], rtol=0, atol=1e-12)
+
+
+def test_the_first_simulator_of_a_process_loads_every_entry_point_of_the_engine():
+    """No compiled entry point loads in the middle of a run: the first one loaded at a run's
+    first touchdown (its first mode built) stalled a realtime loop for 40-100 ms. In a fresh
+    interpreter, once one simulator exists, hopping through touchdowns and liftoffs under a
+    held torque and the paper's law adds no overload to any of the engine's dispatchers."""
+    import subprocess
+    import sys
+
+    script = """
+from numba.core.registry import CPUDispatcher
+from hopper_sim import _engine as eng
+from hopper_sim.hybrid import HybridSimulator, TorqueLaw
+from hopper_sim.model import State
+from hopper_sim.params import HopperParams
+
+def loaded():
+    return {n: len(f.overloads) for n in dir(eng)
+            if isinstance(f := getattr(eng, n), CPUDispatcher)}
+
+prm = HopperParams()
+sim = HybridSimulator(prm)
+before = loaded()
+sim.reset(State(0.75, 0.0, prm.p_min, 0.0))
+for i in range(1500):
+    sim.set_input(0.0 if i < 300 else 0.6)
+    sim.advance(0.001)
+law = HybridSimulator(prm, TorqueLaw.paper(prm, 1.2, 80.0, 10.0))
+law.reset(State(0.75, 0.0, prm.p_min, 0.0))
+law.advance(1.5)
+assert sim.hops >= 1 and law.hops >= 2, (sim.hops, law.hops)
+after = loaded()
+print({n: (before[n], after[n]) for n in after if after[n] != before[n]})
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "{}", out.stdout

@@ -33,6 +33,9 @@ class HeightMap:
         self.sims = [HybridSimulator(params, TorqueLaw.paper(params, tb, kp, kd,
                                                              p_ref=params.p_min))
                      for tb in self.taus]
+        # one prediction now, from an apex 0.1 m up: each simulator builds the modes of a hop
+        # here, not at the first apex of a run (11 ms against 3 ms for the ones after it)
+        self.predict(State(params.l0 + 0.1, 0.0, params.p_min, 0.0))
 
     def _one_hop(self, sim: HybridSimulator, x: State) -> float:
         prm = self.params

@@ -8,7 +8,7 @@ import pytest
 from hopper_control.closed_loop import match_events, phase_agreement, run_closed_loop, velocity_rms
 from hopper_control.laws import LawConfig, TorqueController
 from hopper_sim import model
-from hopper_sim.model import Phase
+from hopper_sim.model import Phase, State
 from hopper_sim.params import HopperParams
 
 PRM = HopperParams()
@@ -134,3 +134,18 @@ def test_new_gains_reach_every_part_of_the_height_law():
     assert ctrl.cfg.kp == 40.0 and ctrl.cfg.taubar == 1.2  # a refused change changes nothing
     ctrl.reconfigure(replace(ctrl.cfg, taubar=0.9))
     assert ctrl.taubar == 0.9
+
+
+def test_the_height_laws_predictor_builds_its_modes_before_the_first_apex():
+    """The one-hop predictions of the height law build their simulators' modes when the law is
+    made, so that the first apex of a run costs what the others do (a realtime controller
+    answers the samples after it late by that much): from the demo's apex (0.116 m above l0)
+    the first prediction builds no mode in any of the torque levels' simulators."""
+    from hopper_control.laws import HeightMap
+
+    prm = HopperParams()
+    hmap = HeightMap(prm, 80.0, 10.0)
+    built = [int(sim._store[13][0]) for sim in hmap.sims]
+    assert min(built) > 0
+    hmap.predict(State(prm.l0 + 0.116, 0.0, prm.p_min, 0.0))
+    assert [int(sim._store[13][0]) for sim in hmap.sims] == built

@@ -310,7 +310,11 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
 
 
 def fail(node, exc: Exception) -> None:
+    """Refuse a bad parameter: log it, destroy the half-made node (left to the interpreter's
+    exit, its handles would go after the context's shutdown: a controller refusing its
+    parameter once hung there, in native code, until killed 60 s later), exit 2."""
     node.get_logger().fatal(f"bad parameter: {exc}")
+    node.destroy_node()
     raise SystemExit(2) from exc
 
 
@@ -339,5 +343,7 @@ def _leave(nodes: list, rclpy) -> None:
     for node in nodes:
         node.destroy_node()
     rclpy.try_shutdown()
-    signal.setitimer(signal.ITIMER_REAL, 0.0)
+    # what is left is the interpreter's exit (the nodes' mains end here), which the alarm
+    # covers too, from now
+    signal.setitimer(signal.ITIMER_REAL, EXIT_STUCK_AFTER)
     faulthandler.cancel_dump_traceback_later()

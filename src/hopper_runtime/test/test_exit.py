@@ -203,3 +203,34 @@ def test_without_the_launchers_pid_a_node_outlives_its_killed_parent(tmp_path):
     finally:
         os.kill(pid, signal.SIGINT)
     assert _gone(pid, rn.EXIT_GRACE) and "exited normally" in log.read_text()
+
+
+def test_a_node_that_refuses_its_parameter_and_then_hangs_at_the_interpreters_exit_ends():
+    """The exit's alarm covers the interpreter's own exit too: a node that refuses a parameter
+    (``fail``: its message, the half-made node destroyed, exit 2) and whose process then hangs
+    in C while exiting (an exit handler here, as a middleware destructor that hangs there) ends
+    after the exit's limit with the code that says so, not after the 60 s of the hang."""
+    code = textwrap.dedent("""
+        import atexit, ctypes
+        from rclpy.node import Node
+        import hopper_runtime.node as rn
+
+        class Refuses(Node):
+            def __init__(self):
+                super().__init__("refuses_its_parameter")
+                print("built", flush=True)
+                atexit.register(ctypes.PyDLL(None).sleep, 60)
+                rn.fail(self, ValueError("gain = 17: allowed range is [0, 16]"))
+
+        rn.spin_nodes([Refuses])
+    """)
+    proc = _start(code, "built", domain=230)  # past the harness's 100-229
+    start = time.monotonic()
+    try:
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    took = time.monotonic() - start
+    assert "bad parameter: gain = 17: allowed range is [0, 16]" in out, out
+    assert proc.returncode == rn.EXIT_STUCK, (proc.returncode, out)
+    assert took < rn.EXIT_STUCK_AFTER + 5.0, took

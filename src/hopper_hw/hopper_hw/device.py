@@ -145,10 +145,7 @@ class Device:
                                encoder_direction=int(cal), feed_deadline=self.t0,
                                vel_limit=vel),
                      AxisState(motor_calibrated=False, feed_deadline=self.t0, vel_limit=vel)]
-        self.sim = HybridSimulator(self.params)
-        # one step before serving: the compiled kernel loads now, not in the first hop
-        self.sim.reset(State(self.config.drop_height, 0.0, self.params.p_min, 0.0))
-        self.sim.advance(PHYSICS_DT)
+        self.sim = HybridSimulator(self.params)  # the engine's entry points load here
         self.sim.reset(State(self.config.drop_height, 0.0, self.params.p_min, 0.0))
         self.t_phys = self.t0  # wall time the model has reached
         # the body is held at the drop height until the motor axis first closes its loop (the

@@ -269,9 +269,7 @@ def _load_engine() -> None:
     the first mode built in a run (at the first touchdown) loaded ``build_pending`` then, a
     stall of 40-100 ms in the middle of a realtime loop (the emulated board's, the realtime
     plant's) or of the height law's first prediction."""
-    global _loaded
     if not _loaded:
-        _loaded = True
         warm_up()
 
 

@@ -20,6 +20,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
 from graph_harness import executable, unique_domain
 
+from hopper_runtime.dds import local_range
+
 PUBLISHER = textwrap.dedent("""
     import sys, time, rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -57,7 +59,7 @@ def run(rate: float, seconds: float) -> tuple[int, int, float, float]:
 
     tmp = Path(tempfile.mkdtemp(prefix="hopper-recbench-"))
     env = dict(os.environ, ROS_DOMAIN_ID=str(unique_domain()),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+               ROS_AUTOMATIC_DISCOVERY_RANGE=local_range())
     rec = subprocess.Popen([str(executable("hopper_bag", "recorder")), "--ros-args", "-p",
                             f"output:={tmp / 'bag'}", "-p", "topics:=['/hopper/sensors']"],
                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -16,6 +16,8 @@ import subprocess
 import sys
 import time
 
+from hopper_runtime.dds import local_range, use_profile
+
 
 def member(i: int, n: int, seconds: float, cpus: str = "") -> None:
     import rclpy
@@ -66,7 +68,8 @@ def member(i: int, n: int, seconds: float, cpus: str = "") -> None:
 
 def ring_rate(n: int, seconds: float, domain: int, cpus: str = "") -> float:
     """Laps per second of an n-process ring (each lap is n one-way messages)."""
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    use_profile()  # the graph's transport (hopper_runtime/fastdds.xml), on this host only
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE=local_range())
     others = [subprocess.Popen([sys.executable, __file__, "member", str(i), str(n), str(seconds),
                                 cpus], env=env) for i in range(1, n)]
     out = subprocess.run([sys.executable, __file__, "member", "0", str(n), str(seconds), cpus],

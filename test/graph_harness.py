@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from hopper_runtime.dds import use_profile
+from hopper_runtime.dds import local_range, use_profile
 from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, kill_with_stacks
 
 # this process's participants and what it starts (nodes, ros2, ./hopper) read the DDS profile
@@ -128,7 +128,7 @@ class Graph:
 
     def __post_init__(self) -> None:
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain),
-                        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
+                        ROS_AUTOMATIC_DISCOVERY_RANGE=local_range(), PYTHONUNBUFFERED="1",
                         RMW_FASTRTPS_PUBLICATION_MODE=os.environ.get(
                             "RMW_FASTRTPS_PUBLICATION_MODE", "SYNCHRONOUS"),
                         RCUTILS_COLORIZED_OUTPUT="0", PYTHONFAULTHANDLER="1")
@@ -174,7 +174,7 @@ class Graph:
             import rclpy
             from rclpy.context import Context
 
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = local_range()
             self._context = Context()
             rclpy.init(context=self._context, domain_id=self.domain)
             self.node = rclpy.create_node(f"harness_{self.domain}", context=self._context)
@@ -264,7 +264,7 @@ def run_cli(args: list[str], timeout: float = 400.0) -> subprocess.CompletedProc
     cmd = [sys.executable, "-m", "hopper_bringup.cli", *args, *extra]
     try:
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+                                env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE=local_range()))
         try:
             out, err = proc.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:  # its stacks, then the kill (its nodes end with it)

@@ -190,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
     if not cfg.exists():
         print(f"hopper run: error: no such parameter file: {cfg}", file=sys.stderr)
         return 2
-    from hopper_runtime.dds import use_profile
+    from hopper_runtime.dds import RANGE_ENV, local_range, use_profile
 
     use_profile()  # this process's listener and the nodes it starts (they inherit it)
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), PYTHONUNBUFFERED="1",
@@ -198,8 +198,8 @@ def run(args: argparse.Namespace) -> int:
                # lockstep rate here (bench/bench_graph.py); a user's own setting wins
                RMW_FASTRTPS_PUBLICATION_MODE=os.environ.get("RMW_FASTRTPS_PUBLICATION_MODE",
                                                             "SYNCHRONOUS"),
-               ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                                            "LOCALHOST"))
+               # this host only, unless you chose a range (hopper_runtime.dds)
+               ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get(RANGE_ENV, local_range()))
     logdir = Path(tempfile.mkdtemp(prefix="hopper-run-"))
     procs: dict[str, subprocess.Popen] = {}
     rows: list = []

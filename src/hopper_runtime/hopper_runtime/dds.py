@@ -1,10 +1,15 @@
-"""The DDS settings of the graph's processes: Fast DDS's defaults with two timings shortened
-(``fastdds.xml`` beside this module says which and why).
+"""The DDS settings of the graph's processes: UDP on the loopback interface without Fast DDS's
+shared-memory transport, and two timings shortened (``fastdds.xml`` beside this module says
+which and why).
 
 Fast DDS reads its XML profiles once, when the process creates its first participant, from the
 file that ``FASTRTPS_DEFAULT_PROFILES_FILE`` names. :func:`use_profile` points it at this
 package's file unless the variable names one already (a user's own file wins), and the child
-processes that a launcher starts inherit it. Another RMW than Fast DDS ignores the variable."""
+processes that a launcher starts inherit it. Another RMW than Fast DDS ignores the variable.
+
+ROS's LOCALHOST discovery range has rmw_fastrtps replace a profile's transports with its own
+shared-memory and UDP ones, so under this file a process that was asked for LOCALHOST uses
+SUBNET instead: the file's transport reaches this host only, as LOCALHOST does."""
 
 from __future__ import annotations
 
@@ -13,10 +18,22 @@ from pathlib import Path
 
 PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 PROFILES = Path(__file__).with_name("fastdds.xml")
+RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+def local_range() -> str:
+    """The discovery range that keeps a graph on this host with the profile this process would
+    use: SUBNET under this package's file (its transport is the loopback interface), LOCALHOST
+    under a file of the user's."""
+    ours = os.environ.get(PROFILES_ENV, str(PROFILES)) == str(PROFILES)
+    return "SUBNET" if ours else "LOCALHOST"
 
 
 def use_profile() -> str:
     """Have this process (and the processes it starts) read :data:`PROFILES`, unless
-    :data:`PROFILES_ENV` is set already; call it before the first ``rclpy.init``. Return the
-    file in use."""
-    return os.environ.setdefault(PROFILES_ENV, str(PROFILES))
+    :data:`PROFILES_ENV` is set already, and under that file take a LOCALHOST discovery range
+    as SUBNET (see above); call it before the first ``rclpy.init``. Return the file in use."""
+    path = os.environ.setdefault(PROFILES_ENV, str(PROFILES))
+    if os.environ.get(RANGE_ENV) == "LOCALHOST":
+        os.environ[RANGE_ENV] = local_range()
+    return path

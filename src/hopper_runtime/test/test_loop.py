@@ -15,6 +15,7 @@ from std_srvs.srv import Trigger
 
 from hopper_msgs.msg import TorqueCommand
 from hopper_runtime.codecs import COMMAND, FRAME_ID
+from hopper_runtime.dds import RANGE_ENV, local_range, use_profile
 from hopper_runtime.loop import RCLPY_TESTED, HotLoop, HotPublisher, check_rclpy
 
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -23,7 +24,8 @@ N = 300
 
 @pytest.fixture
 def ctx():
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    use_profile()  # the graph's DDS profile, and its range for this host only
+    os.environ[RANGE_ENV] = local_range()
     context = Context()
     rclpy.init(context=context, domain_id=231)
     yield context

@@ -9,7 +9,9 @@ processes that a launcher starts inherit it. Another RMW than Fast DDS ignores t
 
 ROS's LOCALHOST discovery range has rmw_fastrtps replace a profile's transports with its own
 shared-memory and UDP ones, so under this file a process that was asked for LOCALHOST uses
-SUBNET instead: the file's transport reaches this host only, as LOCALHOST does."""
+SUBNET instead: the file's transport reaches this host only, as LOCALHOST does. The same goes
+for the deprecated ``ROS_LOCALHOST_ONLY=1``, which rcl turns into the LOCALHOST range whatever
+the range variable says."""
 
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from pathlib import Path
 PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 PROFILES = Path(__file__).with_name("fastdds.xml")
 RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+LOCALHOST_ONLY_ENV = "ROS_LOCALHOST_ONLY"
 
 
 def local_range() -> str:
@@ -32,8 +35,13 @@ def local_range() -> str:
 def use_profile() -> str:
     """Have this process (and the processes it starts) read :data:`PROFILES`, unless
     :data:`PROFILES_ENV` is set already, and under that file take a LOCALHOST discovery range
-    as SUBNET (see above); call it before the first ``rclpy.init``. Return the file in use."""
+    (or ``ROS_LOCALHOST_ONLY=1``) as SUBNET (see above); call it before the first
+    ``rclpy.init``. Return the file in use."""
     path = os.environ.setdefault(PROFILES_ENV, str(PROFILES))
-    if os.environ.get(RANGE_ENV) == "LOCALHOST":
-        os.environ[RANGE_ENV] = local_range()
+    if local_range() == "SUBNET":
+        if os.environ.get(LOCALHOST_ONLY_ENV) == "1":
+            del os.environ[LOCALHOST_ONLY_ENV]
+            os.environ[RANGE_ENV] = "SUBNET"
+        elif os.environ.get(RANGE_ENV) == "LOCALHOST":
+            os.environ[RANGE_ENV] = "SUBNET"
     return path

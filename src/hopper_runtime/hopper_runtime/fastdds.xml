@@ -8,7 +8,7 @@
        while holding the participant's send lock, so every writer of the process waits with
        it. On the hardware chain that was a driver held 0.3 s inside the publish of a sample,
        the board's 100 ms watchdog expiring and the driver disarming, in about one run in five
-       (10 of 49 runs had such a stall, 0 of 11 over UDP). ROS's LOCALHOST discovery range
+       (10 of 49 runs had such a stall, 0 of 12 over UDP). ROS's LOCALHOST discovery range
        adds that transport back, so under this file the graph's processes use SUBNET instead
        (hopper_runtime.dds.use_profile), which the loopback-only transport confines to this
        host as LOCALHOST did: its participants find each other through the loopback ports of

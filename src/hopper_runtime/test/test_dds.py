@@ -1,8 +1,9 @@
 """The nodes' DDS profile: a node's main points Fast DDS at the package's profile before the
 process's first participant, unless the user names a file of their own, and Fast DDS reads the
 file without an error (it would say one on the node's output, as it does for a broken copy).
-Under it a node has no shared-memory transport, even when asked for the LOCALHOST range, and a
-tool of the user's on this host (Fast DDS's defaults, LOCALHOST) still hears it."""
+Under it a node has no shared-memory transport, even when asked for the LOCALHOST range (or
+ROS_LOCALHOST_ONLY), and a tool of the user's on this host (Fast DDS's defaults, LOCALHOST)
+still hears it."""
 
 import os
 import subprocess
@@ -22,6 +23,7 @@ PROBE = textwrap.dedent("""
             super().__init__("profile_probe")
             print("profile:", os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"), flush=True)
             print("range:", os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE"), flush=True)
+            print("localhost_only:", os.environ.get("ROS_LOCALHOST_ONLY"), flush=True)
             names = set()  # the process's threads: Fast DDS names each transport's receivers
             for tid in os.listdir("/proc/self/task"):
                 try:
@@ -55,6 +57,13 @@ def test_under_the_profile_a_node_asked_for_localhost_has_no_shared_memory_trans
     # (fastdds.xml); ROS's LOCALHOST range would add that transport back
     out = _probe()  # with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
     assert "range: SUBNET" in out, out
+    assert "dds.udp" in out and "dds.shm" not in out, out
+
+
+def test_under_the_profile_the_deprecated_localhost_only_brings_no_shared_memory_back():
+    # rcl turns ROS_LOCALHOST_ONLY=1 into the LOCALHOST range over whatever the range says
+    out = _probe(ROS_LOCALHOST_ONLY="1", ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET")
+    assert "range: SUBNET" in out and "localhost_only: None" in out, out
     assert "dds.udp" in out and "dds.shm" not in out, out
 
 

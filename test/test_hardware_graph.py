@@ -204,6 +204,11 @@ def _apexes(out: subprocess.CompletedProcess) -> list[float]:
             if ln.startswith("hop ")]
 
 
+# s of hopping in a swap run and in its simulator reference: 25 hops, the last 10 steady (in
+# three runs of each transport quiet and two beside two busy loops, all steady, the median
+# apex -3.4 to +0.3 % off the simulator's)
+SWAP_RUN = 12.0
+FEW_HOPS = 18  # hops in SWAP_RUN under which the host disturbed a swap run
 STARVED_LATENCY = 3e-3  # s: a chain whose median sample -> command latency is three 1 kHz periods
 
 
@@ -237,10 +242,11 @@ def _steadiness(apexes: list[float]) -> tuple[float, int]:
 @pytest.fixture(scope="module")
 def swap_params(tmp_path_factory) -> tuple[Path, float]:
     """The swap tests' configuration (the default one: the device's 100 ms watchdog, the
-    driver's 20 ms command timeout), and the simulator plant's steady apex on it over 20 s
-    (composed: a lockstep run gives the streams of separate processes, in half the time)."""
+    driver's 20 ms command timeout), and the simulator plant's steady apex on it over
+    SWAP_RUN (composed: a lockstep run gives the streams of separate processes, in half the
+    time)."""
     params = Path(_config())
-    return params, _steady_apex(_run(["--params", str(params), "--compose"], 20))
+    return params, _steady_apex(_run(["--params", str(params), "--compose"], SWAP_RUN))
 
 
 @pytest.mark.parametrize("transport", ["ascii-0.5.6", "ascii-0.6.11", "can-0.6.11"])
@@ -248,7 +254,7 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
     """./hopper run --plant hardware --arm against the emulated board, on ASCII with each
     firmware and on CANSimple: the default controller hops steadily (8 of the last 10 hops
     within 10 mm of their median), the median apex within 10 % of the simulator plant's
-    steady apex over the same 20 s. The board runs in real time beside the driver, so a loaded
+    steady apex over the same SWAP_RUN. The board runs in real time beside the driver, so a loaded
     host moves its physics: beside two busy loops one run's late torques took 11 % off its
     apex. A run off by more than 10 % is retried as a disturbed one, and the last try may be
     off by up to 15 %.
@@ -277,9 +283,10 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
         # up to two retries (each said in the run's summary; every run's output is kept in its
         # try folder, the first in the failure message): a host that starves the driver for
         # 50 ms times its write out and it goes safe, as on a real leg (docs/limitations.md;
-        # the emulator stalling inside a batch of lines no longer counts as a disarm). A quiet
-        # run hops 40-42 times in the 20 s; fewer than 30 is a run the host disturbed (seen in
-        # about one whole-suite run in two, on either ASCII case, and passed on the retry)
+        # the emulator stalling inside a batch of lines no longer counts as a disarm). A run
+        # hops 25 times in the 12 s, quiet or beside two busy loops (the 20 s runs before, 40-42
+        # times); fewer than FEW_HOPS is a run the host disturbed (seen, in 20 s runs, in about
+        # one whole-suite run in two, on either ASCII case, and passed on the retry)
         (tmp_path / f"try{attempt}").mkdir()
         if kind == "can":
             emu, board = _can_emulator(tmp_path / f"try{attempt}")
@@ -288,7 +295,7 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
             emu, link = _emulator(tmp_path / f"try{attempt}", "--firmware", firmware)
             flags = ["--port", str(link)]
         try:
-            hw = _run(["--plant", "hardware", *flags, "--arm", "--params", str(params)], 20)
+            hw = _run(["--plant", "hardware", *flags, "--arm", "--params", str(params)], SWAP_RUN)
         except LauncherHung as exc:
             if attempt == tries - 1:
                 raise
@@ -315,7 +322,7 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
         # a fresh-clone run once stayed armed and hopped 12 times, the hops dying out: the host
         # had starved the realtime chain (the same test passed at once after)
         apexes = _apexes(hw)
-        few = len(apexes) < 30
+        few = len(apexes) < FEW_HOPS
         # beside two busy loops a CAN run hopped 40 times with two single hops of 6 and 22 mm
         # among hops of 108-113 mm, the hop after each as high as before: the stalled chain's
         # apex, not the leg's, and a disturbed run like the others
@@ -328,7 +335,7 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
         if not (disarmed or few or steady < 8 or low or off):
             break
         why = ("the driver was disarmed after arming" if disarmed
-               else f"{len(apexes)} hops, fewer than 30" if few
+               else f"{len(apexes)} hops, fewer than {FEW_HOPS}" if few
                else f"{steady} of the last 10 hops within 10 mm of their median"
                if steady < 8 else f"hops of {a_hw:.4f} m, under half the simulator's"
                if low else f"median apex {a_hw:.4f} m, {a_hw / a_sim - 1:+.1%} off the "
@@ -355,7 +362,7 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
             attempt = judged
     assert hw.returncode == 0, hw.stdout + hw.stderr
     assert "driver timing: " in hw.stdout, hw.stdout  # what the starvation is measured by
-    assert len(apexes) >= 30 and steady >= 8, (hw.stdout, first)  # hops, and steadily
+    assert len(apexes) >= FEW_HOPS and steady >= 8, (hw.stdout, first)  # hops, and steadily
     assert abs(a_hw - a_sim) <= 0.15 * a_sim, (a_hw, a_sim)
     emu_log = (tmp_path / f"try{attempt}" / "emulator.log").read_text()
     assert f"(firmware {firmware})" in emu_log, emu_log

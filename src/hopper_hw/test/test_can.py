@@ -301,9 +301,10 @@ def test_lost_frames_are_lived_through(served):
 
 @pytest.mark.realtime  # as above: the board's thread must run within the 6 ms
 def test_after_a_late_driver_every_device_cycle_is_still_read_in_order(served):
-    """The board's cycles are queued: a driver that did not read for 6 ms then reads each of
-    them, oldest first, none skipped. (Their spacing is not checked: the board's thread here
-    shares the interpreter with the test and sends in bursts.)"""
+    """The board's cycles are queued: a driver that did not read for 6 ms (or until three were
+    queued) then reads each of them, oldest first, none skipped. (Their spacing is not
+    checked: the board's thread here shares the interpreter with the test and sends in
+    bursts.)"""
     srv = served()
     drv = srv.driver()
     run(drv, 2.0, until=lambda: drv.connected)
@@ -313,6 +314,11 @@ def test_after_a_late_driver_every_device_cycle_is_still_read_in_order(served):
     skipped = dev.counts["estimates_skipped"]
     start = time.monotonic()
     time.sleep(0.006)
+    # a loaded host may not have run the board's thread meanwhile (seen beside two busy loops
+    # and the simulated-time tests: not one cycle in the 6 ms, the board's loop stalled 640 ms
+    # in all): late for as long as it takes the board to queue three
+    while dev.pending() < 3 and time.monotonic() < start + 2.0:
+        time.sleep(0.001)
     stamps = []
     while dev.pending():
         r = dev.read()

@@ -27,11 +27,9 @@ from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, kill_with_stacks
 use_profile()
 
 # A test whose graph runs on wall-clock time (the hardware driver against its emulated board,
-# the realtime plant). ``./hopper test`` runs these one at a time in one process, and the
-# others beside them on pytest-xdist in a session of their own: two realtime chains at once made
-# a swap run's hopping collapse (late torques), and a lockstep graph test on the other xdist
-# worker made a CAN swap run unsteady; with the kernel's autogroup the two sessions share the
-# CPUs evenly, and the hardware chains run at SCHED_FIFO above both.
+# the realtime plant). ``./hopper test`` runs the others on pytest-xdist, then these in one
+# process with nothing of the suite beside them: two realtime chains at once made a swap
+# run's hopping collapse (late torques), and a lockstep graph beside one starves it too.
 REALTIME = pytest.mark.realtime
 
 # Where ``./hopper test`` installs the ROS 2 command line tools beside the lint and the first

@@ -299,7 +299,7 @@ def test_lost_frames_are_lived_through(served):
     assert b["frames_dropped"] > 10 and b["frames_unsent"] > 10, b  # it did lose frames
 
 
-@pytest.mark.realtime  # as above: the board's thread must run within the 6 ms
+@pytest.mark.realtime  # as above: the board's thread must run while the driver is late
 def test_after_a_late_driver_every_device_cycle_is_still_read_in_order(served):
     """The board's cycles are queued: a driver that did not read for 6 ms (or until three were
     queued) then reads each of them, oldest first, none skipped. (Their spacing is not
@@ -314,9 +314,9 @@ def test_after_a_late_driver_every_device_cycle_is_still_read_in_order(served):
     skipped = dev.counts["estimates_skipped"]
     start = time.monotonic()
     time.sleep(0.006)
-    # a loaded host may not have run the board's thread meanwhile (seen beside two busy loops
-    # and the simulated-time tests: not one cycle in the 6 ms, the board's loop stalled 640 ms
-    # in all): late for as long as it takes the board to queue three
+    # a loaded host may not have run the board's thread meanwhile (seen under load: not one
+    # cycle in the 6 ms, the board's loop stalled 640 ms in all): late for as long as it takes
+    # the board to queue three
     while dev.pending() < 3 and time.monotonic() < start + 2.0:
         time.sleep(0.001)
     stamps = []

@@ -284,9 +284,9 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
         # try folder, the first in the failure message): a host that starves the driver for
         # 50 ms times its write out and it goes safe, as on a real leg (docs/limitations.md;
         # the emulator stalling inside a batch of lines no longer counts as a disarm). A run
-        # hops 25 times in the 12 s, quiet or beside two busy loops (the 20 s runs before, 40-42
-        # times); fewer than FEW_HOPS is a run the host disturbed (seen, in 20 s runs, in about
-        # one whole-suite run in two, on either ASCII case, and passed on the retry)
+        # hops 25 times in the 12 s, quiet or beside two busy loops (40-42 times in 20 s);
+        # fewer than FEW_HOPS is a run the host disturbed (with 20 s runs, seen in about one
+        # whole-suite run in two, on either ASCII case, and passed on the retry)
         (tmp_path / f"try{attempt}").mkdir()
         if kind == "can":
             emu, board = _can_emulator(tmp_path / f"try{attempt}")

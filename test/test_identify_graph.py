@@ -151,14 +151,16 @@ def test_identify_works_unchanged_on_a_hardware_driver_bag(tmp_path):
     for name in TRUE:  # estimated, or left as it was with the reason in the file
         flagged = "NOT IDENTIFIABLE" in notes[name]
         assert flagged == (fitted[name] == base[name]), (name, notes[name], fitted[name])
-    # every write recorded, in order: at least as many as the driver had counted at its last
-    # report in the bag (1 Hz). Realtime: their number follows the load (a quiet 4 s run: 2,220
-    # writes for 2,512 samples; beside two busy loops: 1,971 for 2,157; fewer than 702 for
-    # 2,807 in a loaded CI run)
+    # every write recorded, in order, or in the recorder's account of what it lost (a recorder
+    # starved of CPU time beside the run falls behind): at least as many as the driver had
+    # counted at its last report in the bag (1 Hz). Realtime: their number follows the load (a
+    # quiet 4 s run: 2,220 writes for 2,512 samples; beside two busy loops: 1,971 for 2,157;
+    # fewer than 702 for 2,807 in a loaded CI run)
     run = load(bag)
     counted = _driver_count(bag, "torques_written")
-    assert counted > 0 and run.applied is not None and len(run.applied) >= counted, \
-        (counted, None if run.applied is None else len(run.applied), len(run.t))
+    lost = run.lost["/hopper/applied_torque"].lost if "/hopper/applied_torque" in run.lost else 0
+    assert counted > 0 and run.applied is not None and len(run.applied) + lost >= counted, \
+        (counted, None if run.applied is None else len(run.applied), lost, len(run.t))
     # on the samples' clock: a write answers a sample, though the recorder may have matched
     # the sensor stream a little after the write stream (beside two busy loops the first
     # write came 2 ms before the first sample recorded); a clock mix-up is off by far more

@@ -1,5 +1,6 @@
 """Record a run through the real graph; read it back with the independent rosbags library."""
 
+import json
 import signal
 
 import numpy as np
@@ -375,3 +376,57 @@ def test_the_estimators_first_answer_waits_for_every_reader_it_is_told_of(tmp_pa
     finally:
         g.close()
     assert est.returncode == 0
+
+
+def test_a_recorder_that_falls_behind_counts_what_it_lost_and_where(tmp_path):
+    """A writer with a shallow history (10) sends 2,000 samples while the recorder is frozen
+    (SIGSTOP), then 100 more: it overwrote what the recorder had not acknowledged, so those
+    are gone. The recorder counts them from the writer's sequence numbers, says so in its log,
+    and keeps the account in the bag: recorded and lost add up to every sample sent from the
+    first it got, and each
+    missing stamp lies in a span of the account, which the analysis marks as gaps."""
+    import os
+
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from hopper_bag.losses import KEY
+    from hopper_ident.analysis import gaps, load
+    from hopper_msgs.msg import LegSensors
+    from hopper_runtime.node import deliver
+
+    bag = tmp_path / "behind"
+    g = Graph(tmp_path)
+    try:
+        rec = g.start("hopper_bag", "recorder", "-p", f"output:={bag}", "-p",
+                      "topics:=['/hopper/sensors']")
+        pub = g.rcl().create_publisher(LegSensors, "/hopper/sensors", QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        assert g.spin_until(lambda: pub.get_subscription_count() >= 1, 30)
+        _publish(pub, range(100))
+        assert deliver([g.rcl()], 10.0) == []
+        os.kill(rec.popen.pid, signal.SIGSTOP)
+        try:
+            _publish(pub, range(100, 2100))
+        finally:
+            os.kill(rec.popen.pid, signal.SIGCONT)
+        _publish(pub, range(2100, 2200))
+        assert deliver([g.rcl()], 10.0) == []
+        g.stop(rec, timeout=20)
+    finally:
+        g.close()
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    account = json.loads(meta["custom_data"][KEY])["/hopper/sensors"]
+    run = load(bag)
+    got = [round(x * 1000) for x in run.t]
+    # from the first it got (those sent before its reader matched the writer are not lost)
+    assert got[0] < 100 and got[:100 - got[0]] == list(range(got[0], 100))
+    missing = sorted(set(range(got[0], 2200)) - set(got))
+    assert missing and account["lost"] == len(missing), (account["lost"], len(missing))
+    assert got[-1] == 2199  # the writer's history after the freeze reached the bag
+    assert sum(n for _, _, n in account["spans"]) == len(missing)
+    assert all(any(a < ms * 1_000_000 < b for a, b, _ in account["spans"]) for ms in missing)
+    marked = set(gaps(run))  # the periods [t_k, t_k+1] that lack samples
+    assert marked == {k for k in range(len(got) - 1) if got[k + 1] - got[k] > 1}
+    assert f"lost {len(missing)} messages of /hopper/sensors" in run.lacks()
+    assert "fell behind" in rec.stderr() and "the bag lacks messages" in rec.stderr(), \
+        rec.stderr()

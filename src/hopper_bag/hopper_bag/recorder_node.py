@@ -12,6 +12,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from hopper_bag.drain import behind
+from hopper_bag.losses import KEY, UNFINISHED, Losses
 from hopper_bag.msgdef import msg_class
 from hopper_bag.writer import BagWriter, qos_dict
 from hopper_msgs.msg import LegSensors
@@ -43,6 +44,8 @@ DEFAULT_TOPICS = [
 LATCHED = {"/hopper/plant_info", "/hopper/hop_summary"}
 CHAIN = ("/hopper/sensors", "/hopper/state", "/hopper/torque_command")
 PROGRESS_EVERY = 20  # sensor samples between progress reports (see hopper_sim.recorder_pace)
+LOST_EVERY = 5.0  # s: lost messages are said at most this often while recording
+QUIET = 0.3  # s: stopping, a topic that brought nothing for this long has nothing left
 
 
 class Recorder(Node):
@@ -63,20 +66,31 @@ class Recorder(Node):
                 "parameter output (a new bag directory) is required" if not out else
                 f"topics: unknown {unknown}; allowed: {', '.join(known)}")
             raise SystemExit(2)
+        # messages of a topic received and not yet taken: beyond, the oldest are lost (counted
+        # from the writers' sequence numbers, said in the log and kept in the bag)
+        depth = declare(self, "history_depth", 10_000, "messages of a topic held for a "
+                        "recorder that falls behind (10-1000000; 10,000: 10 s of a 1 kHz "
+                        "stream)")
+        if not isinstance(depth, int) or not 10 <= depth <= 1_000_000:
+            fail(self, ValueError(f"history_depth = {depth}: allowed range is [10, 1000000]"))
         self.bag = BagWriter(out)
+        self.losses = Losses()
+        self.told_lost = 0.0  # monotonic time of the last warning of lost messages
         # every message is taken outside the executor (hopper_runtime.loop): spin_once per message
         # cost the recorder a third of a core at 1,000 msg/s and lost samples of a lockstep run
         self.hot_subscriptions = []
         for topic in topics:
             latched = topic in LATCHED
-            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+            qos = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
                              else DurabilityPolicy.VOLATILE)
             self.bag.add_topic(topic, known[topic], [qos_dict(
-                durability="transient_local" if latched else "volatile", depth=1000)])
+                durability="transient_local" if latched else "volatile", depth=depth)])
             self.hot_subscriptions.append(self.create_subscription(
                 msg_class(known[topic]), topic,
-                lambda data, topic=topic: self.on_message(topic, data), qos, raw=True))
+                lambda data, info, topic=topic: self.on_message(topic, data, info), qos,
+                raw=True))
+        self.subs = dict(zip(topics, self.hot_subscriptions))
         self.sensor_count = 0
         # a lockstep plant sends a sample again when an answer may have been lost, and the chain
         # answers it with the same bytes: the bag keeps one copy of each
@@ -109,7 +123,10 @@ class Recorder(Node):
         reads_all = all(s.get_publisher_count() for _, s in self.chain)
         if self.sensor_count == 0 and reads_all:
             self.pub_progress.publish(Time())
-        if reads_all and not self.told_ready:
+        # a hardware driver (the only writer of the torque writes) arms on "ready": its first
+        # writes go into the bag too
+        writes = self.subs.get("/hopper/applied_torque")
+        if reads_all and not self.told_ready and (writes is None or writes.get_publisher_count()):
             self.told_ready = True
             ns = time.time_ns()
             self.pub_ready.publish(Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000))
@@ -118,35 +135,68 @@ class Recorder(Node):
         """Take what is still on its way (:meth:`drain`), then finish the bag: summary,
         statistics, metadata.yaml."""
         self.drain()
+        if self.losses.total():
+            self.bag.custom_data[KEY] = self.losses.to_text()
+            self.get_logger().warning(f"the bag lacks messages the recorder did not get in "
+                                      f"time: {self.losses.summary()} (said in its custom_data "
+                                      f"{KEY}; see history_depth)")
         self.bag.close()
         if self.repeats:
             self.get_logger().info(f"{self.repeats} repeated messages kept once")
 
     def drain(self) -> None:
-        """Stopping: go on taking messages until every stream of the chain that still has a
-        writer has answered the newest sensor sample, or ``drain_limit`` passes (said in the
-        log). Stop the recorder before the nodes it records: a writer that is gone repairs
-        nothing (hopper_bag.drain)."""
-        chain = self.chain
-        if len(chain) < 2:
-            return
-        takes = [(take_one(s), s.callback) for s in self.hot_subscriptions]
+        """Stopping: take what was published before the stop, topic by topic, and go on until
+        every stream of the chain that still has a writer has answered the newest sensor
+        sample, or ``drain_limit`` passes (said in the log and the bag). What the writers go on
+        publishing meanwhile is not chased (a recorder that fell behind a live hardware driver
+        would never catch it up) and not recorded, but for the chain's answers. Stop the recorder before the nodes it records: a writer that
+        is gone repairs nothing (hopper_bag.drain)."""
+        takes = [(t, take_one(s, with_info=True), s.callback)
+                 for t, s in zip(self.subs, self.hot_subscriptions)]
+        stop_ns = time.time_ns()
+        # topics with nothing left from before the stop: one published after it was taken, or
+        # none came for QUIET s
+        past: set[str] = set()
+        heard = dict.fromkeys(self.subs, time.monotonic())
         end = time.monotonic() + self.drain_limit
         while True:
             got = False
-            for take, callback in takes:  # the callback the loop calls (composed: it drops
-                while (data := take()) is not None:  # the DDS copy of a local message)
-                    callback(data)
+            late = set(self._late())
+            now = time.monotonic()
+            for topic, take, callback in takes:
+                if topic in past and topic not in late:
+                    continue
+                # the callback the loop calls (composed: it drops the DDS copy of a local
+                # message); a chain stream still to answer is taken one by one until it does
+                while (taken := take()) is not None:
                     got = True
-            late = behind(self._stamp(chain[0][0]), {t: self._stamp(t) for t, _ in chain[1:]},
-                          {t: s.get_publisher_count() > self.local_writers.get(t, 0)
-                           for t, s in chain[1:]})
-            if not late:
+                    heard[topic] = now
+                    # what was published after the stop stays out of the bag (a report that
+                    # counts writes the bag does not hold), but for a chain stream's answer
+                    # to a sample from before it
+                    if (taken[1].get("source_timestamp") or 0) > stop_ns:
+                        past.add(topic)
+                        if topic not in late:
+                            break
+                    callback(*taken)
+                    if topic in late or topic in past:
+                        break
+                else:
+                    if now - heard[topic] >= QUIET:
+                        past.add(topic)
+            late = set(self._late())
+            if not late and len(past) == len(takes):
                 break
             if time.monotonic() >= end:
+                left = sorted(t for t, _, _ in takes if t not in past)
                 self.get_logger().warning(
-                    f"stopped after drain_limit = {self.drain_limit} s with {', '.join(late)} "
-                    f"not answering the newest {chain[0][0]} sample")
+                    f"stopped after drain_limit = {self.drain_limit} s" + (
+                        f" with {', '.join(sorted(late))} not answering the newest "
+                        f"{self.chain[0][0]} sample" if late else "") + (
+                        f"; messages of {', '.join(left)} from before the stop were still "
+                        "waiting" if left else ""))
+                if left:
+                    self.bag.custom_data[UNFINISHED] = ", ".join(left)
                 break
             if not got:
                 time.sleep(0.002)
@@ -154,17 +204,30 @@ class Recorder(Node):
             self.pub_progress.publish(deserialize_message(self.last["/hopper/sensors"],
                                                           LegSensors).header.stamp)
 
+    def _late(self) -> list[str]:
+        """The chain's streams that have not answered its first one's newest message."""
+        chain = self.chain
+        if len(chain) < 2:
+            return []
+        return behind(self._stamp(chain[0][0]), {t: self._stamp(t) for t, _ in chain[1:]},
+                      {t: s.get_publisher_count() > self.local_writers.get(t, 0)
+                       for t, s in chain[1:]})
+
     def _stamp(self, topic: str) -> int | None:
         """The header stamp [ns] of the newest message recorded on ``topic`` (None: none)."""
         data = self.last.get(topic)
-        if data is None:
-            return None
-        stamp = deserialize_message(data, self.types[topic]).header.stamp
-        return stamp.sec * 1_000_000_000 + stamp.nanosec
+        return None if data is None else self._stamp_of(topic, data)
 
-    def on_message(self, topic: str, data: bytes) -> None:
+    def on_message(self, topic: str, data: bytes, info: dict | None) -> None:
         """Serialized message -> bag, stamped with its receive time (a repeat of the last one on
-        its topic, the same bytes, is counted, not written)."""
+        its topic, the same bytes, is counted, not written); ``info``, rmw's message info (None:
+        a message of a node in this process), tells what was lost before it."""
+        seq = None if info is None else info.get("publication_sequence_number")
+        if seq and topic not in self.local_writers:
+            skipped = self.losses.skipped(topic, seq)
+            # sequence numbers are a writer's own: with two writers they say nothing
+            if skipped and self.subs[topic].get_publisher_count() == 1:
+                self._lost(topic, skipped, data)
         if self.last.get(topic) == data:
             self.repeats += 1
             return
@@ -174,6 +237,25 @@ class Recorder(Node):
             self.sensor_count += 1
             if self.sensor_count % PROGRESS_EVERY == 1:  # the first one too: the brake engages
                 self.pub_progress.publish(deserialize_message(data, LegSensors).header.stamp)
+
+
+    def _lost(self, topic: str, n: int, data: bytes) -> None:
+        """``n`` messages of ``topic`` lost before ``data``: into the account, with the stamps
+        of the recorded messages either side; said at once, then at most every LOST_EVERY s."""
+        before = self.last.get(topic)
+        stamped = hasattr(self.types[topic], "header")
+        self.losses.add(topic, n, self._stamp(topic) if stamped and before else None,
+                        self._stamp_of(topic, data) if stamped else None)
+        now = time.monotonic()
+        if now - self.told_lost >= LOST_EVERY:
+            self.told_lost = now
+            self.get_logger().warning(
+                f"fell behind: messages lost so far: {self.losses.summary()} (a topic's "
+                f"history_depth of them waited untaken; the host is short of CPU time?)")
+
+    def _stamp_of(self, topic: str, data: bytes) -> int:
+        stamp = deserialize_message(data, self.types[topic]).header.stamp
+        return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def main(args: list[str] | None = None) -> None:

@@ -45,6 +45,7 @@ class BagWriter:
     directory: Path
     chunk_bytes: int = CHUNK_BYTES
     topics: dict[str, _Topic] = field(default_factory=dict)
+    custom_data: dict[str, str] = field(default_factory=dict)  # rosbag2's, written at close
 
     def __post_init__(self) -> None:
         self.directory = Path(self.directory)
@@ -111,7 +112,7 @@ class BagWriter:
             "relative_file_paths": [self.file_name],
             "files": [{"path": self.file_name, "starting_time": {"nanoseconds_since_epoch": start},
                        "duration": {"nanoseconds": duration}, "message_count": count}],
-            "custom_data": {},
+            "custom_data": dict(self.custom_data),
             "ros_distro": "jazzy",
         }}
 

@@ -89,6 +89,9 @@ def _analyze(args: argparse.Namespace) -> int:
         worst_e = max(abs(c["energy_diff"]) for c in res["comparison"])
         print(f"against the controller's summaries ({len(res['comparison'])} hops): apex within "
               f"{worst * 1e3:.2f} mm, stance energy within {worst_e:.3f} J")
+    if res["lacks"]:
+        print(f"warning: {args.bag}: {res['lacks']}; the periods it lacks count as gaps",
+              file=sys.stderr)
     if res["gaps"]:
         suspect = [h.hop for h in hops if h.gaps]
         print(f"warning: the bag lost sensor samples in {len(res['gaps'])} places (first at "

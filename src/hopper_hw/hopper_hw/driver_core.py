@@ -40,7 +40,9 @@ class DriverConfig:
     p_offset: float = 0.0            # m, p at zero turns of axis 0 (homing)
     status_period: float = 0.1       # s, how often the device's state and errors are read
     arm_on_start: bool = False       # arm once the first valid command arrives
-    wait_for_recorder: bool = False  # arm_on_start only once a recorder reads the chain
+    # arm_on_start only once a recorder reads the chain, and the node's writers of the samples
+    # and of the torque writes (/hopper/applied_torque) have a reader
+    wait_for_recorder: bool = False
     backoff_max: float = 2.0         # s, longest wait between reconnection attempts
 
     RANGES = {"control_rate": (10.0, 2000.0), "command_timeout": (0.001, 1.0),

@@ -98,6 +98,7 @@ class Driver(Node):
         if self.core.config.wait_for_recorder:  # arm_on_start once the recorder reads all
             self.create_subscription(Time, RECORDER_READY, self.on_recorder_ready,
                                      RECORDER_READY_QOS)
+        self.recorder_said = False
         self.n_writers = -1
         self.create_timer(0.1, self.check_writers)  # and at every command whose count changed
         self.publish_info()
@@ -161,6 +162,7 @@ class Driver(Node):
             why = f"{len(mine)} publishers named {self.controller_node} on {COMMAND_TOPIC}"
         else:
             why = f"{self.controller_node} is the only publisher of {COMMAND_TOPIC}"
+        self.check_recorder()
         was = self.core.state_name()
         self.core.writers(not pending and len(names) == 1 and len(mine) == 1,
                           bool(foreign) or len(mine) > 1, why, bool(pending))
@@ -179,10 +181,18 @@ class Driver(Node):
         self.flush_notices(was)
 
     def on_recorder_ready(self, _msg: Time) -> None:
-        if not self.core.recorder_ready:
+        self.recorder_said = True
+        self.check_recorder()
+
+    def check_recorder(self) -> None:
+        """Ready once the recorder said so and this node's writers of the samples and of the
+        torque writes know a reader too (matching goes both ways, each on its own: the first
+        writes would otherwise go out before the bag listens)."""
+        if self.recorder_said and not self.core.recorder_ready and all(
+                p.get_subscription_count() for p in (self.pub_sensors, self.pub_applied)):
             self.core.recorder_ready = True
-            self.get_logger().info("the recorder reads every stream of the chain: "
-                                   "arm_on_start may arm")
+            self.get_logger().info("the recorder reads every stream of the chain and the "
+                                   "torque writes: arm_on_start may arm")
 
     def flush_notices(self, state_before: str) -> None:
         self.core.settle_writes()

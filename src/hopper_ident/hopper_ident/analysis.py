@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from hopper_bag.losses import TopicLosses, from_custom_data
 from hopper_bag.repair import find_mcap
 from hopper_control.estimator import EventKind, PhaseEstimator
 from hopper_sim import model
@@ -27,6 +28,10 @@ from hopper_sim.params import HopperParams
 # timeout (20 ms by default), so only longer periods are gaps there.
 SIM_GAP = 1.5
 HW_GAP = 0.02  # s
+# the recorder's own account of what it did not get (hopper_bag.losses) marks the periods of
+# these streams' losses as gaps too: a lost sample, or a lost torque write (hardware), leaves a
+# period whose torque the replay cannot know
+ACCOUNTED = ("/hopper/sensors", "/hopper/applied_torque")
 
 
 class AnalysisError(ValueError):
@@ -64,6 +69,15 @@ class Run:
     params: HopperParams
     plant: str
     applied: np.ndarray | None = None  # (n, 2) time and torque of every write (hardware)
+    lost: dict[str, TopicLosses] | None = None  # what the recorder said it did not get
+
+    def lacks(self) -> str:
+        """What the recorder said it lost, in words (empty: nothing)."""
+        if not self.lost:
+            return ""
+        return ("its recorder lost " + ", ".join(f"{t.lost} messages of {name}"
+                                                 for name, t in self.lost.items())
+                + " (it fell behind)")
 
 
 def load(bag: str | Path) -> Run:
@@ -111,14 +125,42 @@ def load(bag: str | Path) -> Run:
               "pdot": b[:, 5]}
     return Run(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5], tr, summaries, params,
                info.plant if info is not None else "unknown",
-               np.array(sorted(applied)).reshape(-1, 2) if applied else None)
+               np.array(sorted(applied)).reshape(-1, 2) if applied else None, _losses(path))
+
+
+def _losses(path: Path) -> dict[str, TopicLosses]:
+    """The recorder's account of lost messages, from rosbag2's metadata record in the MCAP."""
+    import yaml
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        for record in make_reader(fh).iter_metadata():
+            if record.name == "rosbag2":
+                meta = yaml.safe_load(record.metadata.get("serialized_metadata", "")) or {}
+                try:
+                    return from_custom_data(meta.get("custom_data"))
+                except ValueError as exc:
+                    raise AnalysisError(f"{path}: {exc}") from exc
+    return {}
 
 
 def gaps(run: Run) -> np.ndarray:
-    """Indices k where the period [t_k, t_k+1] lost samples (see SIM_GAP, HW_GAP)."""
+    """Indices k where the period [t_k, t_k+1] lost samples (see SIM_GAP, HW_GAP), or lies
+    within a span of the recorder's account of lost messages (ACCOUNTED)."""
     dt = np.diff(run.t)
     limit = SIM_GAP * float(np.median(dt)) if run.plant == "simulation" else HW_GAP
-    return np.flatnonzero(dt > limit)
+    found = np.flatnonzero(dt > limit)
+    spans = [s for name in ACCOUNTED for s in (run.lost or {}).get(name, TopicLosses()).spans]
+    if not spans:
+        return found
+    ns = np.array(spans, dtype=np.int64)[:, :2]
+    ends = ns // 1_000_000_000 + (ns % 1_000_000_000) * 1e-9  # as the stamps were read
+    # what was lost lies strictly between the recorded messages before and after it: the
+    # periods [t_k, t_k+1] that overlap that open interval
+    first = np.maximum(np.searchsorted(run.t, ends[:, 0], side="right") - 1, 0)
+    last = np.minimum(np.searchsorted(run.t, ends[:, 1], side="left") - 1, len(run.t) - 2)
+    marked = [np.arange(a, b + 1) for a, b in zip(first, last) if b >= a]
+    return np.union1d(found, np.concatenate(marked)).astype(int) if marked else found
 
 
 def estimate(run: Run) -> tuple[np.ndarray, np.ndarray, list[tuple[float, EventKind, float]]]:
@@ -180,7 +222,8 @@ def analyse(bag: str | Path, out: str | Path) -> dict:
     _write_csv(out / "hops.csv", hops)
     result: dict[str, Any] = {
         "hops": hops, "truth_hops": None, "comparison": _compare(hops, run.summaries),
-        "l0": run.params.l0, "gaps": [(float(run.t[k]), float(run.t[k + 1])) for k in lost]}
+        "l0": run.params.l0, "gaps": [(float(run.t[k]), float(run.t[k + 1])) for k in lost],
+        "lacks": run.lacks()}
     if run.truth is not None:
         tr = run.truth
         # truth samples carry the same stamps as the sensors: power from the recorded torque

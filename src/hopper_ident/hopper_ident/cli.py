@@ -47,6 +47,9 @@ def _load(args: argparse.Namespace, default_config):
     cfg = Path(args.params) if args.params else default_config()
     params = params_from_yaml(cfg, "plant")
     rec = from_bag(args.bag)
+    if rec.lacks:
+        print(f"note: {args.bag}: {rec.lacks}; the hops where it did are left out",
+              file=sys.stderr)
     if rec.plant == "simulation":
         differ = [f"{k} = {v:g} (model {getattr(params, k):g})"
                   for k, v in rec.bag_params.as_dict().items()

@@ -65,6 +65,7 @@ class Recording:
     pieces_u: np.ndarray | None = None     # torque over each piece
     sample_piece: np.ndarray | None = None  # piece ending at sample k (-1 for sample 0)
     t_origin: float = 0.0      # the first sample's stamp [s]: ``t`` + this is the bag's time
+    lacks: str = ""            # what the recorder said it lost (its periods are in ``gaps``)
 
     @property
     def duration(self) -> float:
@@ -107,7 +108,7 @@ def from_run(run: Run, bag: str) -> Recording:
     rec = Recording(bag, run.plant, run.params, t, run.z + zdot * shift,
                     run.p + run.omega * run.params.r * shift, run.omega,
                     np.asarray(given[1:], dtype=float), phase, zdot, apexes, lost, grid, steps,
-                    t_origin=float(run.t[0]))
+                    t_origin=float(run.t[0]), lacks=run.lacks())
     if run.applied is not None and len(run.applied):
         rec = with_writes(rec, run.t[0], run.applied)
     return rec

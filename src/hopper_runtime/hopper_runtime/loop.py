@@ -89,6 +89,10 @@ class HotLoop:
         self.clients = [c for n in nodes for c in n.clients]
         self.guards = [g for n in nodes for g in n.guards]  # woken from other threads
         self.hot = [s for n in nodes for s in getattr(n, "hot_subscriptions", ())]
+        # callbacks that take the message info too (rclpy tells them by their signature): a
+        # recorder reads the writer's sequence numbers from it; in-process deliveries have none
+        self.with_info = {s for s in self.hot
+                          if s._callback_type is s.CallbackType.WithMessageInfo}
         self.queue: deque = deque()  # (callback, data) delivered in the process, in order
         self._route()
 
@@ -103,8 +107,12 @@ class HotLoop:
         local = {}
         for sub in (s for subs in by_topic.values() for s in subs):
             echoes: deque = deque(maxlen=10_000)  # bytes it had here and will get from DDS
-            local[sub] = (sub.callback, echoes)
-            sub.callback = self._from_dds(sub.callback, echoes)
+            if sub in self.with_info:
+                local[sub] = (lambda data, cb=sub.callback: cb(data, None), echoes)
+                sub.callback = self._from_dds_with_info(sub.callback, echoes)
+            else:
+                local[sub] = (sub.callback, echoes)
+                sub.callback = self._from_dds(sub.callback, echoes)
         writers: dict[str, int] = {}
         for node in self.nodes:
             for pub in vars(node).values():
@@ -117,15 +125,28 @@ class HotLoop:
                 node.local_writers = writers
 
     @staticmethod
-    def _from_dds(callback, echoes: deque):
+    def _had(echoes: deque, data: bytes) -> bool:
+        """Whether ``data`` came in the process already (its DDS copy is dropped)."""
+        if echoes and data in echoes:
+            # DDS delivers one writer's samples in order: a copy that was skipped (sent before
+            # this reader matched the writer) will not come any more
+            while echoes.popleft() != data:
+                pass
+            return True
+        return False
+
+    @classmethod
+    def _from_dds(cls, callback, echoes: deque):
         def take(data: bytes) -> None:
-            if echoes and data in echoes:
-                # DDS delivers one writer's samples in order: a copy that was skipped (sent
-                # before this reader matched the writer) will not come any more
-                while echoes.popleft() != data:
-                    pass
-                return
-            callback(data)
+            if not cls._had(echoes, data):
+                callback(data)
+        return take
+
+    @classmethod
+    def _from_dds_with_info(cls, callback, echoes: deque):
+        def take(data: bytes, info) -> None:
+            if not cls._had(echoes, data):
+                callback(data, info)
         return take
 
     def _deliver(self, target: tuple, data: bytes, echoed: bool) -> None:
@@ -135,11 +156,15 @@ class HotLoop:
             echoes.append(data)
 
     def _take(self, sub) -> None:
+        with_info = sub in self.with_info
         while True:
             taken = sub.handle.take_message(sub.msg_type, sub.raw)
             if taken is None:
                 return
-            sub.callback(taken[0])
+            if with_info:
+                sub.callback(taken[0], taken[1])
+            else:
+                sub.callback(taken[0])
 
     def run(self, stop: list) -> None:
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy

@@ -34,10 +34,12 @@ def live_qos_policies(lease: float) -> dict:
 
 
 def stream_qos(lease: float = LEASE) -> QoSProfile:
-    """Publishers of the 1 kHz streams: a reliable writer keeps 1 s of samples for a reader that
-    falls behind (the recorder writing a chunk; with depth 10 it overwrote them before they were
-    acked), and offers liveliness with ``lease``: its process is alive while DDS asserts it."""
-    return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+    """Publishers of the 1 kHz streams: a reliable writer keeps 10 s of samples for a reader
+    that falls behind (with depth 10 it overwrote them before the recorder writing a chunk had
+    acked them; with 1 s, before a recorder starved of CPU time beside a hardware run had:
+    thousands lost, where 10 s lost none, for about 20 MB more in the driver), and offers
+    liveliness with ``lease``: its process is alive while DDS asserts it."""
+    return QoSProfile(depth=10_000, reliability=ReliabilityPolicy.RELIABLE,
                       **live_qos_policies(lease))
 
 
@@ -77,13 +79,14 @@ def liveliness_events(on_alive_count):
     return SubscriptionEventCallbacks(liveliness=lambda info: on_alive_count(info.alive_count))
 
 
-def take_one(sub):
+def take_one(sub, with_info: bool = False):
     """A function that takes the next message of ``sub`` outside the executor (None: none
-    waiting); for a node's ``on_exit``, when the loop no longer runs."""
+    waiting; with ``with_info``, the message and its info); for a node's ``on_exit``, when the
+    loop no longer runs."""
     def take():
         with sub.handle:
             taken = sub.handle.take_message(sub.msg_type, sub.raw)
-        return None if taken is None else taken[0]
+        return taken if taken is None or with_info else taken[0]
     return take
 
 

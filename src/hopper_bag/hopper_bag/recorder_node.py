@@ -149,8 +149,9 @@ class Recorder(Node):
         every stream of the chain that still has a writer has answered the newest sensor
         sample, or ``drain_limit`` passes (said in the log and the bag). What the writers go on
         publishing meanwhile is not chased (a recorder that fell behind a live hardware driver
-        would never catch it up) and not recorded, but for the chain's answers. Stop the recorder before the nodes it records: a writer that
-        is gone repairs nothing (hopper_bag.drain)."""
+        would never catch it up) and not recorded, but for the chain's answers. Stop the
+        recorder before the nodes it records: a writer that is gone repairs nothing
+        (hopper_bag.drain)."""
         takes = [(t, take_one(s, with_info=True), s.callback)
                  for t, s in zip(self.subs, self.hot_subscriptions)]
         stop_ns = time.time_ns()

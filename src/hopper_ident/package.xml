@@ -15,6 +15,7 @@
   <exec_depend>python3-threadpoolctl</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-mcap-ros2</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>

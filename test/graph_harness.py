@@ -160,6 +160,14 @@ class Graph:
         proc.returncode = proc.popen.returncode
         return proc.returncode
 
+    def stop_all(self, procs: list[Proc], timeout: float = EXIT_GRACE) -> None:
+        """SIGINT to each of ``procs`` at once, then :meth:`stop` each (their exits overlap)."""
+        for proc in procs:
+            if proc.popen.poll() is None:
+                proc.popen.send_signal(signal.SIGINT)
+        for proc in procs:
+            self.stop(proc, timeout)
+
     def kill(self, proc: Proc) -> None:
         """SIGKILL: its exit code is the signal's, and close() does not check it."""
         proc.expect = None

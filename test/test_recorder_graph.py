@@ -30,6 +30,9 @@ def _record(tmp_path, seconds: float, kill_recorder: bool = False):
     assert g.spin_until(lambda: truth and truth[-1].header.stamp.sec >= seconds, timeout=120)
     if kill_recorder:
         g.kill(rec)  # mid-run, no chance to finish the file
+        # each node's exit waits its 3 s for the dead recorder's readers to acknowledge (they
+        # stay matched until its participant's lease ends): all at once, not one after another
+        g.stop_all(procs)
     for p in procs:  # the graph first, so that nothing more is published
         g.stop(p)
     return g, rec, bag

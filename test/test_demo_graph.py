@@ -111,3 +111,26 @@ def test_run_record_writes_a_complete_bag(tmp_path):
     # with a recorder, --cpus auto leaves every process where the kernel puts it
     assert not any("pinned to CPU" in _logs(out, n)
                    for n in ("recorder", "plant", "estimator", "controller"))
+
+
+def test_a_paced_lockstep_run_goes_no_faster_than_its_pace(tmp_path):
+    """./hopper run --compose --pace 1 --record: composed, the lockstep graph runs several times
+    faster than real time flat out, but at --pace 1 no sample reaches the bag before its time
+    on the wall clock from the first (a slower machine is only later), and the run is the same
+    hopping run."""
+    from rosbags.highlevel import AnyReader
+
+    bag = tmp_path / "paced"
+    out = run_cli(["run", "--compose", "--pace", "1", "--duration", "2", "--record", str(bag)])
+    assert out.returncode == 0, out.stdout + out.stderr
+    with AnyReader([bag]) as reader:
+        seen = [(reader.deserialize(raw, c.msgtype).header.stamp, t)
+                for c, t, raw in reader.messages() if c.topic == "/hopper/sensors"]
+    stamps = [s.sec + s.nanosec * 1e-9 for s, _ in seen]
+    received = [(t - seen[0][1]) * 1e-9 for _, t in seen]
+    assert stamps[-1] >= 1.99 and len(stamps) >= 1990
+    # a sample goes out on the plant's 2 ms tick at the latest; it may reach the recorder a
+    # little sooner after it than the first did (0.05 s of slack for that)
+    early = max(s - stamps[0] - r for s, r in zip(stamps, received))
+    assert early < 0.05, early
+    assert "hop   3" in out.stdout, out.stdout

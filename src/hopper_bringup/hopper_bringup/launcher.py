@@ -87,13 +87,15 @@ def executable(pkg: str, exe: str) -> Path:
 def node_specs(params_file: str | Path, controller: str, seed: int,
                record: str | Path | None = None, duration: float = 0.0, plant: str = "sim",
                port: str | None = None, arm: bool = False, cpus: str = "auto",
-               view: int | None = None, hardware: dict | None = None) -> list[dict]:
+               view: int | None = None, hardware: dict | None = None,
+               pace: float = 0.0) -> list[dict]:
     """The graph: package, executable, node name and parameters (files and overrides) of every
     node. ``./hopper run`` and ``launch/hopper.launch.py`` both build from this. With
     ``plant="hardware"`` the hardware driver takes the simulator's place; the estimator and the
     controller are the same nodes with the same parameters. ``cpus``: see :func:`placement`.
     ``view``: a port for the Foxglove live view (``ros2 run hopper_bag view``; 0: a free one),
-    or None for no view."""
+    or None for no view. ``pace``: a lockstep plant's ``lockstep_pace`` (0: as fast as the
+    chain answers)."""
     from hopper_control.laws import LAWS
 
     if controller not in LAWS:
@@ -122,6 +124,8 @@ def node_specs(params_file: str | Path, controller: str, seed: int,
             overrides["seed"] = seed
             if duration > 0:
                 overrides["run_until"] = float(duration)
+            if pace > 0:
+                overrides["lockstep_pace"] = float(pace)
             if record:
                 overrides["wait_for_subscribers"] = 2  # estimator and recorder
                 overrides["wait_for_recorder"] = True
@@ -160,12 +164,13 @@ def node_commands(params_file: Path, controller: str, seed: int, workdir: Path,
                   record: str | Path | None = None, duration: float = 0.0,
                   plant: str = "sim", port: str | None = None, arm: bool = False,
                   cpus: str = "auto", compose: bool = False, view: int | None = None,
-                  hardware: dict | None = None) -> list[tuple[str, list[str]]]:
+                  hardware: dict | None = None, pace: float = 0.0
+                  ) -> list[tuple[str, list[str]]]:
     """The processes of the graph as ``ros2 run`` would start them: the configuration file,
     then a file with the command line's overrides (written into ``workdir``). With ``compose``
     one process, ``ros2 run hopper_bringup graph``, holds every node but the live view."""
     specs = node_specs(params_file, controller, seed, record, duration, plant, port, arm, cpus,
-                       view, hardware)
+                       view, hardware, pace)
     return commands_for(specs, params_file, workdir, compose)
 
 
@@ -189,6 +194,10 @@ def run(args: argparse.Namespace) -> int:
     cfg = Path(args.params) if args.params else default_config()
     if not cfg.exists():
         print(f"hopper run: error: no such parameter file: {cfg}", file=sys.stderr)
+        return 2
+    if not 0.0 <= args.pace <= 1000.0:  # the plant's lockstep_pace range
+        print(f"hopper run: error: --pace {args.pace}: allowed range is [0, 1000] simulated "
+              "seconds per wall second (0: as fast as the chain answers)", file=sys.stderr)
         return 2
     from hopper_runtime.dds import RANGE_ENV, local_range, use_profile
 
@@ -238,7 +247,7 @@ def run(args: argparse.Namespace) -> int:
     for name, cmd in node_commands(cfg, args.controller, args.seed, logdir, record,
                                    args.duration if args.plant == "sim" else 0.0, args.plant,
                                    args.port, args.arm, args.cpus, args.compose, args.view,
-                                   hardware):
+                                   hardware, args.pace):
         log = open(logdir / f"{name}.log", "wb")
         # detached from the terminal (a Ctrl-C there reaches this process only, which stops
         # the nodes in order), and it ends with this process however this one ends
@@ -521,6 +530,10 @@ def add_subcommands(sub) -> None:
                    help="the simulator's nodes (and the recorder) in one process on one loop "
                    "(ros2 run hopper_bringup graph): a lockstep run several times faster, the "
                    "same streams; separate processes (the default) isolate the nodes")
+    r.add_argument("--pace", type=float, default=0.0, metavar="X",
+                   help="lockstep: at most X simulated seconds per wall second (1: real time, "
+                   "to watch the run live; default 0: as fast as the chain answers); the same "
+                   "streams either way")
     r.add_argument("--view", type=int, nargs="?", const=8765, metavar="PORT",
                    help="a live view for Foxglove: a WebSocket server (default port 8765) with "
                    "the contract topics and the leg's markers (ros2 run hopper_bag view)")

@@ -45,6 +45,7 @@ def generate_launch_description():
                        duration=number("duration", float), plant=arg("plant"),
                        port=arg("port") or None, arm=flag("arm"), cpus=arg("cpus"),
                        view=number("view", int) if arg("view") else None,
+                       pace=number("pace", float),
                        hardware={k: (number(k, int) if k == "node_id" else arg(k))
                                  for k in ("can_interface", "can_channel", "node_id",
                                            "endpoints") if arg(k)})
@@ -87,6 +88,8 @@ ARGUMENTS = [  # name, default, description
     ("endpoints", "", "hardware, CAN: the board's flat_endpoints.json"),
     ("arm", "false", "hardware: arm on the controller's first command"),
     ("duration", "0", "the plant holds still after this many simulated seconds (0: runs on)"),
+    ("pace", "0", "lockstep: at most this many simulated seconds per wall second (1: real "
+     "time; 0: as fast as the chain answers)"),
     ("cpus", "auto", "auto | none | a CPU list for the control chain (see ./hopper run --cpus)"),
     ("compose", "false", "true: the simulator's nodes in one process "
      "(ros2 run hopper_bringup graph)"),

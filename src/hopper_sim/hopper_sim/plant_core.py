@@ -41,6 +41,7 @@ SEND_AGAIN_AFTER = 0.5  # s of wall time without an answer: the sample goes out 
 MAX_CATCH_UP = 20  # steps one timer call may take (realtime behind, degraded pace)
 RECORDER_REPORT = 20  # samples between a recorder's progress reports
 BACK_WITHIN = 0.05  # s: a degraded plant takes a command this recent as its controller's return
+PACE_SLACK = 0.1  # s of wall time: a paced plant further behind its schedule starts it again
 
 
 def _param(default: object, doc: str, lo: float | None = None, hi: float | None = None):
@@ -67,6 +68,9 @@ class PlantConfig:
                               "/diagnostics [s] (0: run on)", 0.0, 1e9)
     record_max_lag: float = _param(0.25, "lockstep: hold while the recorder is this far "
                                    "behind [sim s]", 0.01, 10.0)
+    lockstep_pace: float = _param(0.0, "lockstep: at most this many simulated seconds per "
+                                  "wall second (0: as fast as the chain answers; 1: real "
+                                  "time, to watch it live)", 0.0, 1000.0)
     sensor_noise: bool = _param(True, "encoder quantisation and pot noise")
     seed: int = _param(1, "sensor noise seed")
 
@@ -137,6 +141,8 @@ class PlantCore:
         self.readers = self.writers = 0  # matched when the last sample went out
         self.started = self.degraded = self.finished = False
         self.rt_origin: float | None = None
+        self.pace_origin: float | None = None  # lockstep_pace: wall time of sim time 0
+        self.pace_held = False  # a sample waits for its time on the pace
         self.brake.cancel()
         self.waiting_since = self.sent_again_at = self.clock()
 
@@ -152,6 +158,8 @@ class PlantCore:
         ns = self.now_ns
         self.readers, self.writers = self.port.send_sample(ns, values)
         self.waiting_since = self.sent_again_at = self.clock()
+        if self.pace_origin is None and self.cfg.lockstep_pace > 0.0:  # the schedule's start
+            self.pace_origin = self.waiting_since - self.sim.t / self.cfg.lockstep_pace
         self.gate.sample_sent(ns, self.waiting_since)
 
     def step(self, torque: float) -> None:
@@ -201,10 +209,25 @@ class PlantCore:
         self.answer(torque if ok else 0.0)
 
     def answer(self, torque: float) -> None:
-        """Lockstep: step with the current sample's answer and publish the next sample."""
+        """Lockstep: step with the current sample's answer and publish the next sample (held
+        while it is ahead of ``lockstep_pace``: the tick sends it on time)."""
         self.step(torque)
         if not self.reached_end() and not self.brake.hold(self.sim.t):
-            self.publish_sample()
+            self.pace_held = self.ahead_of_pace()
+            if not self.pace_held:
+                self.publish_sample()
+
+    def ahead_of_pace(self) -> bool:
+        """With ``lockstep_pace``, whether the current sample is due later on the wall clock.
+        Behind by more than PACE_SLACK (a hold, a pause, a slow chain) the schedule starts
+        again from now: what was missed is not made up in a burst."""
+        pace = self.cfg.lockstep_pace
+        if pace <= 0.0:
+            return False
+        now = self.clock()
+        if self.pace_origin is None or now - (self.pace_origin + self.sim.t / pace) > PACE_SLACK:
+            self.pace_origin = now - self.sim.t / pace
+        return now < self.pace_origin + self.sim.t / pace
 
     def recorder_progress(self, t: float) -> None:
         """The recorder wrote up to the sample at ``t`` [s]: a held sample may go out."""
@@ -238,6 +261,11 @@ class PlantCore:
             return
         if self.brake.holding:  # waiting for the recorder, not for a command
             self.release_held()
+            return
+        if self.pace_held:  # waiting for its time, not for a command
+            self.pace_held = self.ahead_of_pace()
+            if not self.pace_held:
+                self.publish_sample()
             return
         if not self.started:
             if self.port.ready():

@@ -164,6 +164,41 @@ def test_paused_keeps_the_answer_and_steps_with_it_on_unpause():
     assert len(node.samples) == 2  # no duplicate of the sample that was paused on
 
 
+def _answered_at_once(core, node, clock, seconds, dt_wall=0.0001, tick=0.002):
+    """Answer every sample 0.1 ms of wall time after it goes out, tick the plant every 2 ms,
+    for ``seconds`` of wall time: the (wall time, stamp) of each sample sent."""
+    core.lockstep_tick()
+    sent, next_tick, end = [(clock.t, node.samples[0][0])], clock.t + tick, clock.t + seconds
+    while clock.t < end:
+        clock.t += dt_wall
+        n = len(node.samples)
+        core.on_command(node.samples[-1][0], 0.3)
+        if clock.t >= next_tick:
+            next_tick += tick
+            core.lockstep_tick()
+        sent += [(clock.t, ns) for ns, _ in node.samples[n:]]
+    return sent
+
+
+def test_a_paced_lockstep_keeps_to_its_pace_and_to_the_same_samples():
+    free, fnode, fclock = _plant()
+    fast = _answered_at_once(free, fnode, fclock, 0.5)
+    assert len(fast) > 4000  # unpaced: a sample per answer, 10 simulated s per wall s
+    core, node, clock = _plant(lockstep_pace=1.0)
+    start = clock.t
+    sent = _answered_at_once(core, node, clock, 2.0)
+    # real time: a sample is never sent before its time, and falls at most a tick behind it
+    lag = [wall - start - ns * 1e-9 for wall, ns in sent]
+    assert min(lag) >= 0.0 and max(lag) <= 0.002 + 1e-6, (min(lag), max(lag))
+    assert 1990 <= len(sent) <= 2001
+    # the same samples, bit for bit: the pace moves wall time only
+    assert node.samples == fnode.samples[:len(node.samples)]
+    # a stall of the chain (5 s without an answer) is not made up in a burst
+    clock.t += 5.0
+    resumed = _answered_at_once(core, node, clock, 1.0)
+    assert 990 <= len(resumed) <= 1001, len(resumed)
+
+
 def test_a_bad_command_is_refused_and_zero_torque_steps_instead():
     core, node, clock = _plant()
     core.lockstep_tick()

@@ -37,12 +37,13 @@ def test_the_account_reads_back_from_custom_data_and_keeps_its_spans_bounded():
         from_custom_data({KEY: '{"/a": {"lost": 1}}'})
 
 
-def _run(t, lost=None):
+def _run(t, lost=None, applied=None):
     from hopper_ident.analysis import Run
     from hopper_sim.params import HopperParams
 
     z = np.zeros(len(t))
-    return Run(np.asarray(t), z, z, z, z, z, None, [], HopperParams(), "hardware", None, lost)
+    return Run(np.asarray(t), z, z, z, z, z, None, [], HopperParams(), "hardware", applied,
+               lost)
 
 
 def test_the_periods_the_recorder_lost_count_as_gaps():
@@ -60,3 +61,50 @@ def test_the_periods_the_recorder_lost_count_as_gaps():
     run = _run(t, lost)
     assert list(gaps(run)) == [100, 500, 501, 502, 503]
     assert "1 messages of /hopper/sensors" in run.lacks() and _run(t).lacks() == ""
+    # torque writes that stop 0.6 s before the samples do: the torque past them is not known
+    writes = np.column_stack([t[:400:2], np.full(200, 0.5)])  # the last at t[398]
+    assert list(gaps(_run(t, applied=writes))) == list(range(419, 999))  # > 20 ms after it
+
+
+def _hardware_bag(path, written, awaiting, recorded, lost):
+    """A bag with a driver's report (``written`` torque writes, ``awaiting`` their echo),
+    ``recorded`` torque writes and ``lost`` of them in the recorder's account."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.serialization import serialize_message
+
+    from hopper_bag.writer import BagWriter
+    from hopper_msgs.msg import AppliedTorque
+
+    w = BagWriter(path)
+    w.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+    w.add_topic("/hopper/applied_torque", "hopper_msgs/msg/AppliedTorque")
+    for k in range(recorded):
+        w.write("/hopper/applied_torque", serialize_message(AppliedTorque(torque=0.1 * k)), k)
+    report = DiagnosticArray(status=[DiagnosticStatus(name="hopper/driver", values=[
+        KeyValue(key="torques_written", value=str(written)),
+        KeyValue(key="torques_awaiting_echo", value=str(awaiting))])])
+    w.write("/diagnostics", serialize_message(report), recorded + 1)
+    if lost:
+        acc = Losses()
+        acc.add("/hopper/applied_torque", lost, 1, 2)
+        w.custom_data[KEY] = acc.to_text()
+    w.close()
+    return path
+
+
+def test_a_hardware_bag_is_checked_against_the_drivers_count_of_its_writes(tmp_path):
+    from hopper_bag.audit import audit_writes
+
+    full = audit_writes(_hardware_bag(tmp_path / "a", 100, 0, 100, 0))
+    assert full is not None and full.missing == 0
+    assert audit_writes(_hardware_bag(tmp_path / "b", 100, 0, 60, 40)).missing == 0  # counted
+    short = audit_writes(_hardware_bag(tmp_path / "c", 100, 0, 60, 10))
+    assert short is not None and (short.recorded, short.lost, short.missing) == (60, 10, 30)
+    # writes whose echo the driver still awaited were not yet published at its report
+    assert audit_writes(_hardware_bag(tmp_path / "d", 100, 5, 95, 0)).missing == 0
+    from hopper_bag.writer import BagWriter
+
+    w = BagWriter(tmp_path / "e")  # no driver: nothing to check
+    w.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+    w.close()
+    assert audit_writes(tmp_path / "e") is None

@@ -277,6 +277,8 @@ def run(args: argparse.Namespace) -> int:
         if code not in (0, -signal.SIGINT) and failed is None:
             failed = name
     _report(rows, l0)
+    if record and args.plant == "hardware":
+        _audit(Path(record))
     rc = 0
     if failed:
         tail = (logdir / f"{failed}.log").read_text(errors="replace").strip().splitlines()[-8:]
@@ -288,6 +290,24 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.flush()
         os._exit(rc)
     return rc
+
+
+def _audit(bag: Path) -> None:
+    """Say where a hardware run's bag lacks torque writes the driver counted (hopper_bag.audit):
+    a replay of those hops would act on the wrong torque."""
+    from hopper_bag.audit import audit_writes
+    from hopper_bag.repair import BagError
+
+    try:
+        a = audit_writes(bag)
+    except (BagError, OSError, ValueError) as exc:
+        print(f"hopper run: the bag could not be checked: {exc}", file=sys.stderr)
+        return
+    if a is not None and a.missing:
+        print(f"hopper run: warning: the bag holds {a.recorded} of the {a.counted} torque writes "
+              f"the driver had counted by its last report in it ({a.lost} in the recorder's "
+              f"account of lost messages, {a.missing} neither): the recorder stopped short of "
+              "the stream (a starved host? docs/limitations.md)", file=sys.stderr)
 
 
 ARM_WAIT = 30.0  # s a hardware run with --arm waits for the driver to arm before its clock runs

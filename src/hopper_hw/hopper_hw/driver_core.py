@@ -384,7 +384,9 @@ class LegDriver:
         return {"state": self.state_name(), "armed_for": since,
                 "device_errors": describe(self.device_errors),
                 "last_error": self.last_error,
-                **{k: str(v) for k, v in {**self.counts, **self.guard.counts, **link}.items()}}
+                **{k: str(v) for k, v in {**self.counts, **self.guard.counts, **link}.items()},
+                # written, not yet published: their echo awaited (hopper_bag.audit)
+                "torques_awaiting_echo": str(len(self.unechoed))}
 
 
 def describe(errors: dict) -> str:

@@ -145,11 +145,16 @@ def _losses(path: Path) -> dict[str, TopicLosses]:
 
 
 def gaps(run: Run) -> np.ndarray:
-    """Indices k where the period [t_k, t_k+1] lost samples (see SIM_GAP, HW_GAP), or lies
-    within a span of the recorder's account of lost messages (ACCOUNTED)."""
+    """Indices k where the period [t_k, t_k+1] lost samples (see SIM_GAP, HW_GAP), lies
+    within a span of the recorder's account of lost messages (ACCOUNTED), or starts more than
+    HW_GAP after a hardware bag's last torque write."""
     dt = np.diff(run.t)
     limit = SIM_GAP * float(np.median(dt)) if run.plant == "simulation" else HW_GAP
     found = np.flatnonzero(dt > limit)
+    if run.applied is not None and len(run.applied):
+        # past the last torque write recorded the torque is not known: a recorder that stopped
+        # short of the stream (hopper_bag.audit), or a driver that no longer wrote
+        found = np.union1d(found, np.flatnonzero(run.t[:-1] > run.applied[-1, 0] + HW_GAP))
     spans = [s for name in ACCOUNTED for s in (run.lost or {}).get(name, TopicLosses()).spans]
     if not spans:
         return found

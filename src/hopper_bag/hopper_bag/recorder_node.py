@@ -11,7 +11,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
-from hopper_bag.drain import behind
+from hopper_bag.drain import behind, drain
 from hopper_bag.losses import KEY, UNFINISHED, Losses
 from hopper_bag.msgdef import msg_class
 from hopper_bag.writer import BagWriter, qos_dict
@@ -45,7 +45,6 @@ LATCHED = {"/hopper/plant_info", "/hopper/hop_summary"}
 CHAIN = ("/hopper/sensors", "/hopper/state", "/hopper/torque_command")
 PROGRESS_EVERY = 20  # sensor samples between progress reports (see hopper_sim.recorder_pace)
 LOST_EVERY = 5.0  # s: lost messages are said at most this often while recording
-QUIET = 0.3  # s: stopping, a topic that brought nothing for this long has nothing left
 
 
 class Recorder(Node):
@@ -151,56 +150,20 @@ class Recorder(Node):
         publishing meanwhile is not chased (a recorder that fell behind a live hardware driver
         would never catch it up) and not recorded, but for the chain's answers. Stop the
         recorder before the nodes it records: a writer that is gone repairs nothing
-        (hopper_bag.drain)."""
+        (:func:`hopper_bag.drain.drain`)."""
+        # the callback the loop calls (composed: it drops the DDS copy of a local message)
         takes = [(t, take_one(s, with_info=True), s.callback)
                  for t, s in zip(self.subs, self.hot_subscriptions)]
-        stop_ns = time.time_ns()
-        # topics with nothing left from before the stop: one published after it was taken, or
-        # none came for QUIET s
-        past: set[str] = set()
-        heard = dict.fromkeys(self.subs, time.monotonic())
-        end = time.monotonic() + self.drain_limit
-        while True:
-            got = False
-            late = set(self._late())
-            now = time.monotonic()
-            for topic, take, callback in takes:
-                if topic in past and topic not in late:
-                    continue
-                # the callback the loop calls (composed: it drops the DDS copy of a local
-                # message); a chain stream still to answer is taken one by one until it does
-                while (taken := take()) is not None:
-                    got = True
-                    heard[topic] = now
-                    # what was published after the stop stays out of the bag (a report that
-                    # counts writes the bag does not hold), but for a chain stream's answer
-                    # to a sample from before it
-                    if (taken[1].get("source_timestamp") or 0) > stop_ns:
-                        past.add(topic)
-                        if topic not in late:
-                            break
-                    callback(*taken)
-                    if topic in late or topic in past:
-                        break
-                else:
-                    if now - heard[topic] >= QUIET:
-                        past.add(topic)
-            late = set(self._late())
-            if not late and len(past) == len(takes):
-                break
-            if time.monotonic() >= end:
-                left = sorted(t for t, _, _ in takes if t not in past)
-                self.get_logger().warning(
-                    f"stopped after drain_limit = {self.drain_limit} s" + (
-                        f" with {', '.join(sorted(late))} not answering the newest "
-                        f"{self.chain[0][0]} sample" if late else "") + (
-                        f"; messages of {', '.join(left)} from before the stop were still "
-                        "waiting" if left else ""))
-                if left:
-                    self.bag.custom_data[UNFINISHED] = ", ".join(left)
-                break
-            if not got:
-                time.sleep(0.002)
+        late, left = drain(takes, self._late, time.time_ns(), self.drain_limit)
+        if late or left:
+            self.get_logger().warning(
+                f"stopped after drain_limit = {self.drain_limit} s" + (
+                    f" with {', '.join(late)} not answering the newest {self.chain[0][0]} "
+                    "sample" if late else "") + (
+                    f"; messages of {', '.join(left)} from before the stop were still "
+                    "waiting" if left else ""))
+        if left:
+            self.bag.custom_data[UNFINISHED] = ", ".join(left)
         if "/hopper/sensors" in self.last:  # a plant that waits for its last report
             self.pub_progress.publish(deserialize_message(self.last["/hopper/sensors"],
                                                           LegSensors).header.stamp)
@@ -239,7 +202,6 @@ class Recorder(Node):
             if self.sensor_count % PROGRESS_EVERY == 1:  # the first one too: the brake engages
                 self.pub_progress.publish(deserialize_message(data, LegSensors).header.stamp)
 
-
     def _lost(self, topic: str, n: int, data: bytes) -> None:
         """``n`` messages of ``topic`` lost before ``data``: into the account, with the stamps
         of the recorded messages either side; said at once, then at most every LOST_EVERY s."""
@@ -251,8 +213,8 @@ class Recorder(Node):
         if now - self.told_lost >= LOST_EVERY:
             self.told_lost = now
             self.get_logger().warning(
-                f"fell behind: messages lost so far: {self.losses.summary()} (a topic's "
-                f"history_depth of them waited untaken; the host is short of CPU time?)")
+                f"fell behind its writers: messages lost so far: {self.losses.summary()} "
+                "(the host short of CPU time?)")
 
     def _stamp_of(self, topic: str, data: bytes) -> int:
         stamp = deserialize_message(data, self.types[topic]).header.stamp

@@ -15,6 +15,7 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-mcap</exec_depend>
+  <exec_depend>python3-mcap-ros2</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-foxglove-sdk-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>

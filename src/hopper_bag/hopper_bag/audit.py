@@ -31,10 +31,9 @@ class WritesAudit:
 def audit_writes(bag: Path) -> WritesAudit | None:
     """The torque writes of a hardware driver's bag against its own count (None: the bag holds
     no report of a driver)."""
-    import yaml
     from mcap_ros2.reader import read_ros2_messages
 
-    from hopper_bag.losses import from_custom_data
+    from hopper_bag.losses import in_bag
     from hopper_bag.repair import find_mcap
 
     path = find_mcap(Path(bag))
@@ -51,8 +50,5 @@ def audit_writes(bag: Path) -> WritesAudit | None:
                                - int(values.get("torques_awaiting_echo", "0")))
     if counted is None:
         return None
-    meta = yaml.safe_load((path.parent / "metadata.yaml").read_text()) \
-        if (path.parent / "metadata.yaml").exists() else {}
-    account = from_custom_data((meta or {}).get("rosbag2_bagfile_information", {})
-                               .get("custom_data"))
+    account = in_bag(path)
     return WritesAudit(counted, recorded, account[WRITES].lost if WRITES in account else 0)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 KEY = "hopper.lost_messages"
 # the topics whose messages from before the recorder's stop were still waiting when its
@@ -84,3 +85,17 @@ def from_custom_data(custom: dict | None) -> dict[str, TopicLosses]:
                 for name, v in data.items()}
     except (ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"custom_data {KEY}: not an account of lost messages: {exc}") from exc
+
+
+def in_bag(mcap: Path) -> dict[str, TopicLosses]:
+    """The account a bag keeps: rosbag2's metadata record in its MCAP file (the same as its
+    ``metadata.yaml``). :class:`ValueError` as :func:`from_custom_data`."""
+    import yaml
+    from mcap.reader import make_reader
+
+    with open(mcap, "rb") as fh:
+        for record in make_reader(fh).iter_metadata():
+            if record.name == "rosbag2":
+                meta = yaml.safe_load(record.metadata.get("serialized_metadata", "")) or {}
+                return from_custom_data(meta.get("custom_data"))
+    return {}

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from hopper_bag.losses import TopicLosses, from_custom_data
+from hopper_bag.losses import TopicLosses, in_bag
 from hopper_bag.repair import find_mcap
 from hopper_control.estimator import EventKind, PhaseEstimator
 from hopper_sim import model
@@ -129,19 +129,11 @@ def load(bag: str | Path) -> Run:
 
 
 def _losses(path: Path) -> dict[str, TopicLosses]:
-    """The recorder's account of lost messages, from rosbag2's metadata record in the MCAP."""
-    import yaml
-    from mcap.reader import make_reader
-
-    with open(path, "rb") as fh:
-        for record in make_reader(fh).iter_metadata():
-            if record.name == "rosbag2":
-                meta = yaml.safe_load(record.metadata.get("serialized_metadata", "")) or {}
-                try:
-                    return from_custom_data(meta.get("custom_data"))
-                except ValueError as exc:
-                    raise AnalysisError(f"{path}: {exc}") from exc
-    return {}
+    """The recorder's account of lost messages in the bag (hopper_bag.losses)."""
+    try:
+        return in_bag(path)
+    except ValueError as exc:
+        raise AnalysisError(f"{path}: {exc}") from exc
 
 
 def gaps(run: Run) -> np.ndarray:

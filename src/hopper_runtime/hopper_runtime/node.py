@@ -37,7 +37,7 @@ def stream_qos(lease: float = LEASE) -> QoSProfile:
     """Publishers of the 1 kHz streams: a reliable writer keeps 10 s of samples for a reader
     that falls behind (with depth 10 it overwrote them before the recorder writing a chunk had
     acked them; with 1 s, before a recorder starved of CPU time beside a hardware run had:
-    thousands lost, where 10 s lost none, for about 20 MB more in the driver), and offers
+    thousands lost, where 10 s lost none, for 22-30 MB more in the driver), and offers
     liveliness with ``lease``: its process is alive while DDS asserts it."""
     return QoSProfile(depth=10_000, reliability=ReliabilityPolicy.RELIABLE,
                       **live_qos_policies(lease))

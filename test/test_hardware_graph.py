@@ -204,11 +204,10 @@ def _apexes(out: subprocess.CompletedProcess) -> list[float]:
             if ln.startswith("hop ")]
 
 
-# s of hopping in a swap run and in its simulator reference: 25 hops, the last 10 steady (in
-# three runs of each transport quiet and two beside two busy loops, all steady, the median
-# apex -3.4 to +0.3 % off the simulator's)
-SWAP_RUN = 12.0
-FEW_HOPS = 18  # hops in SWAP_RUN under which the host disturbed a swap run
+# s of hopping in a swap run and in its simulator reference: 17 hops, the last 10 steady (the
+# simulator's apexes stay within 8 mm of each other from the first hop on)
+SWAP_RUN = 8.0
+FEW_HOPS = 12  # hops in SWAP_RUN under which the host disturbed a swap run
 STARVED_LATENCY = 3e-3  # s: a chain whose median sample -> command latency is three 1 kHz periods
 
 
@@ -284,7 +283,7 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
         # try folder, the first in the failure message): a host that starves the driver for
         # 50 ms times its write out and it goes safe, as on a real leg (docs/limitations.md;
         # the emulator stalling inside a batch of lines no longer counts as a disarm). A run
-        # hops 25 times in the 12 s, quiet or beside two busy loops (40-42 times in 20 s);
+        # hops 25 times in 12 s, quiet or beside two busy loops (40-42 times in 20 s);
         # fewer than FEW_HOPS is a run the host disturbed (with 20 s runs, seen in about one
         # whole-suite run in two, on either ASCII case, and passed on the retry)
         (tmp_path / f"try{attempt}").mkdir()
@@ -369,7 +368,8 @@ def test_the_swap_hops_like_the_simulator(tmp_path, swap_params, transport):
 
 
 def test_unplug_mid_hop_goes_safe_and_reconnects_disarmed(tmp_path):
-    with _fault_graph(tmp_path, "--unplug-at", "10", "--replug-after", "2") as (
+    with _fault_graph(tmp_path, "--unplug-at", "2", "--replug-after", "2",
+                      "--faults-from", "armed") as (
             g, board, diags, sensors, procs):
         assert g.spin_until(lambda: "disconnected" in _states(diags), timeout=30)
         n_before = len(sensors)
@@ -401,7 +401,8 @@ def test_on_can_a_bus_off_goes_safe_and_a_killed_driver_leaves_the_motor_idle(tm
 
     from hopper_hw import odrive_can as ocan
 
-    with _fault_graph(tmp_path, "--bus-off-at", "8", "--bus-off-for", "2", can=True) as (
+    with _fault_graph(tmp_path, "--bus-off-at", "2", "--bus-off-for", "2",
+                      "--faults-from", "armed", can=True) as (
             g, board, diags, sensors, procs):
         start, base = _armed(g, diags)
         assert g.spin_until(lambda: "disconnected" in _states(diags)[start:], timeout=30), \

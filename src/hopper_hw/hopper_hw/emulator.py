@@ -19,6 +19,10 @@ faults: ``--drop P`` (a frame, either way, is lost with probability P), ``--sile
 T the board sends nothing, but still takes commands), ``--bus-off-at T`` and ``--bus-off-for S``
 (the board's CAN controller is off the bus, neither sending nor receiving, for S seconds or for
 good; its watchdog goes on running).
+
+The fault times T count from the emulator's start, or with ``--faults-from armed`` from the
+moment axis 0 first enters closed-loop control: "unplug 2 s into the hopping", however long the
+driver took to connect and arm.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ import time
 import tty
 from pathlib import Path
 
+from hopper_hw import odrive_ascii as oa
 from hopper_hw.device import Device, DeviceConfig
 
 DEFAULT_GROUP = "239.74.163.2"  # python-can's udp_multicast IPv4 group
@@ -69,6 +74,28 @@ class DeviceClock:
     def resume(self) -> float:
         self.last = self._clock() - self.start
         return self.last
+
+
+class FaultClock:
+    """The time the fault options' T count from (:func:`parse_args`: ``--faults-from``): the
+    emulator's start, or the moment axis 0 first entered closed-loop control, before which
+    ``since`` is None and no fault is due."""
+
+    def __init__(self, device: Device, armed: bool) -> None:
+        self.device, self.armed = device, armed
+        self.t0: float | None = None if armed else 0.0
+
+    def since(self, now: float) -> float | None:
+        if self.t0 is None:
+            if self.device.axes[0].current_state != oa.AXIS_STATE_CLOSED_LOOP_CONTROL:
+                return None
+            self.t0 = now
+        return now - self.t0
+
+
+def due(at: float | None, since: float | None) -> bool:
+    """Whether a fault set for ``at`` (None: not asked for) is due ``since`` its clock's zero."""
+    return at is not None and since is not None and since >= at
 
 
 class Pty:
@@ -122,6 +149,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="CAN: at T [s] the board goes bus-off (nothing in or out)")
     ap.add_argument("--bus-off-for", type=float, default=None,
                     help="CAN: back on the bus after S seconds (default: never)")
+    ap.add_argument("--faults-from", choices=("start", "armed"), default="start",
+                    help="what the fault times T count from: the emulator's start, or axis 0 "
+                    "first entering closed-loop control")
     ap.add_argument("--uncalibrated", action="store_true",
                     help="a board whose motor and encoder are not calibrated: it refuses "
                          "closed loop with INVALID_STATE")
@@ -206,6 +236,7 @@ def serve(args: argparse.Namespace) -> int:
     pty: Pty | None = Pty(link)
     print(f"emulated ODrive (firmware {args.firmware}) on {pty.path}"
           + (f" (link {link})" if link else ""), flush=True)
+    faults = FaultClock(device, args.faults_from == "armed")
     stop = realtime(args)
     discards = device.v06  # 0.6 drops a reply made while the previous one is being sent
     buf = b""
@@ -215,8 +246,8 @@ def serve(args: argparse.Namespace) -> int:
             now = clock.now()
             if args.duration is not None and now > args.duration:
                 break
-            if pty is not None and args.unplug_at is not None and unplugged_at is None \
-                    and now >= args.unplug_at:
+            if pty is not None and unplugged_at is None \
+                    and due(args.unplug_at, faults.since(now)):
                 pty.close()
                 pty, buf, unplugged_at = None, b"", now
                 print(f"unplugged at {now:.2f} s", flush=True)
@@ -293,6 +324,7 @@ def serve_can(args: argparse.Namespace, stop: list[int] | None = None,
         tmp.write_text(endpoints_json(device.config.firmware))
         tmp.replace(args.endpoints)
     clock = DeviceClock(device)
+    faults = FaultClock(device, args.faults_from == "armed")
     rng = random.Random(args.seed)
     try:
         bus = can.Bus(interface=args.can_interface, channel=args.can_channel)
@@ -311,12 +343,12 @@ def serve_can(args: argparse.Namespace, stop: list[int] | None = None,
     loopback = args.can_interface == "udp_multicast"
 
     def off_bus(now: float) -> bool:
-        t, span = args.bus_off_at, args.bus_off_for
-        return t is not None and now >= t and (span is None or now < t + span)
+        t, span, since = args.bus_off_at, args.bus_off_for, faults.since(now)
+        return due(t, since) and (span is None or not due(t + span, since))
 
     def send(frames: list, now: float) -> None:
         for f in frames:
-            if off_bus(now) or (args.silent_at is not None and now >= args.silent_at) \
+            if off_bus(now) or due(args.silent_at, faults.since(now)) \
                     or rng.random() < args.drop:
                 counts["frames_unsent"] += 1
                 continue

@@ -239,7 +239,7 @@ def test_an_uncalibrated_board_is_refused_over_can_with_the_reason(served):
 
 
 def test_a_silent_board_is_a_lost_link_and_its_watchdog_idles_the_motor(served):
-    srv = served("--silent-at", "2.5")
+    srv = served("--silent-at", "0.5", "--faults-from", "armed")
     drv = srv.driver(watchdog_timeout=0.3)  # (a margin for a loaded host: see above)
     run(drv, 2.0, until=lambda: drv.connected)
     drv.arm("test", time.monotonic())

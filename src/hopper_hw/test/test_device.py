@@ -219,6 +219,27 @@ def test_the_added_latency_is_not_excused():
     assert dev.counts["watchdog_expired"] == 1
 
 
+def test_faults_from_armed_count_from_the_first_closed_loop_and_not_before():
+    """``--faults-from armed``: no fault is due while the board has not been armed, however
+    late; from the first closed loop on, T counts from it, and an axis that falls back to
+    idle (its watchdog) does not start it again."""
+    from hopper_hw.emulator import FaultClock, due
+
+    dev = Device(PRM)
+    faults = FaultClock(dev, armed=True)
+    assert faults.since(50.0) is None and not due(2.0, faults.since(50.0))
+    ask(dev, "w axis0.requested_state 8", 60.0)
+    dev.advance(60.002)
+    assert faults.since(60.002) == 0.0
+    assert not due(2.0, faults.since(61.9)) and due(2.0, faults.since(62.002))
+    dev.advance(61.0)  # nobody feeds it, but no watchdog is on: it is still in closed loop
+    dev.axes[0].current_state = oa.AXIS_STATE_IDLE
+    assert due(2.0, faults.since(62.1))
+    assert not due(None, faults.since(100.0))  # a fault not asked for is never due
+    start = FaultClock(Device(PRM), armed=False)  # the default: from the emulator's start
+    assert due(2.5, start.since(2.5)) and not due(2.5, start.since(2.4))
+
+
 def test_a_read_is_cut_to_nine_characters_without_notice():
     # the value is printed into a 10-byte buffer (ascii_protocol.cpp:356-358) with snprintf
     # (fibre-cpp/protocol.hpp:183-192)

@@ -389,6 +389,34 @@ class LegDriver:
                 "torques_awaiting_echo": str(len(self.unechoed))}
 
 
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for a writer whose node is not known yet
+
+
+def command_writers(writers: list[tuple[str, str]], controller: str,
+                    topic: str) -> tuple[bool, bool, str, bool]:
+    """What the command topic's publishers, ``(namespace, node name)`` each as the ROS graph
+    lists them, say to :meth:`LegDriver.writers`: (sole, foreign, why, pending). A writer
+    discovered before its node's name has arrived is named ``UNKNOWN_NODE`` for a moment (seen
+    as the controller started): neither the controller nor another node yet, and while one is
+    there no command is taken."""
+    pending = any(name == UNKNOWN_NODE for _, name in writers)
+    names = sorted(f"{ns.rstrip('/')}/{name}" for ns, name in writers if name != UNKNOWN_NODE)
+    mine = [n for n in names if n == controller]
+    foreign = [n for n in names if n != controller]
+    if pending and not foreign:
+        why = f"a publisher of {topic} not identified yet"
+    elif foreign:
+        why = f"{', '.join(foreign)} publishes {topic}"
+    elif not mine:
+        why = f"no publisher of {topic} (the controller {controller})"
+    elif len(mine) > 1:
+        why = f"{len(mine)} publishers named {controller} on {topic}"
+    else:
+        why = f"{controller} is the only publisher of {topic}"
+    return (not pending and len(names) == 1 and len(mine) == 1, bool(foreign) or len(mine) > 1,
+            why, pending)
+
+
 def describe(errors: dict) -> str:
     """Each error field with its code and, where the names are known, their names (0.5.x's
     axis error bits, 0.6's ODriveError bits)."""

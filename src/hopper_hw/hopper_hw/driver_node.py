@@ -6,33 +6,30 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import fields
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from hopper_hw import odrive_ascii as oa
-from hopper_hw.driver_core import DriverConfig, LegDriver
-from hopper_hw.motor import LinkError, open_controller
+from hopper_hw.driver_core import command_writers
+from hopper_hw.driver_ros import declare_driver, driver_report, joint_state, plant_info
+from hopper_hw.motor import LinkError
 from hopper_msgs.msg import AppliedTorque, LegSensors, PlantInfo, TorqueCommand
 from hopper_runtime import codecs as rc
 from hopper_runtime.node import (
     RECORDER_READY,
     RECORDER_READY_QOS,
     STREAM_QOS,
-    declare,
     fail,
     log_at,
     spin,
 )
 from hopper_runtime.wire import split_ns
 from hopper_sim.command_gate import CommandGate
-from hopper_sim.node_params import declare_model
 from hopper_sim.params import ParameterError
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -44,32 +41,11 @@ class Driver(Node):
     def __init__(self) -> None:
         super().__init__("driver")
         try:
-            self.params = declare_model(self)
-            self.port = declare(self, "port", "/dev/ttyACM0", "serial port of the controller")
-            kind = declare(self, "motor_controller", "odrive", "odrive (ASCII protocol)")
-            baud = declare(self, "baudrate", 115200, "serial baud rate (USB CDC ignores it)")
-            reply_timeout = declare(self, "reply_timeout", 0.01, "wait for a reply [s]")
-            can_interface = declare(self, "can_interface", "",
-                                    "CANSimple on this python-can interface (socketcan, "
-                                    "udp_multicast); empty: ASCII on port")
-            can_channel = declare(self, "can_channel", "", "CAN channel (can0; udp_multicast:"
-                                  " a multicast group, default 239.74.163.2)")
-            node_id = declare(self, "node_id", 0, "CAN node id of the motor axis (the body "
-                              "encoder is node_id + 1)")
-            endpoints = declare(self, "endpoints", "", "CAN: the board's flat_endpoints.json")
-            self.controller_node = declare(
-                self, "controller_node", "/controller", "the only node allowed to publish "
-                "/hopper/torque_command: armed only while it is the sole publisher")
-            d = DriverConfig(torque_limit=self.params.tau_hat)
-            values = {f.name: declare(self, f.name, getattr(d, f.name), f"driver: {f.name}")
-                      for f in fields(DriverConfig)}
-            device = open_controller(kind, self.port, baud, reply_timeout, can_interface,
-                                     can_channel, node_id, endpoints)
-            if can_interface:
-                self.port = f"can:{can_interface}:{can_channel or 'default'}:{node_id}"
-            self.core = LegDriver(device, self.params, DriverConfig(**values))
+            setup = declare_driver(self)
         except (ParameterError, ValueError) as exc:
             fail(self, exc)
+        self.params, self.port, self.core = setup.params, setup.port, setup.core
+        self.controller_node = setup.controller_node
         self.gate = CommandGate(self.params.tau_hat, 1.0 / self.core.config.control_rate)
         self.tick_times: list[float] = []  # monotonic times of the last second's samples
         self.pub_sensors = self.create_publisher(LegSensors, "/hopper/sensors", STREAM_QOS)
@@ -131,10 +107,7 @@ class Driver(Node):
                                                    math.nan, s.applied, s.commanded))
         self.gate.sample_sent(stamp_ns, now)
         if self.pub_joints.get_subscription_count():  # only for those who listen
-            self.pub_joints.publish(JointState(
-                header=Header(stamp=rc.stamp_from_ns(stamp_ns), frame_id=rc.FRAME_ID),
-                name=["body_height", "actuator"], position=[s.z, s.p],
-                velocity=[s.zdot, s.pdot], effort=[0.0, s.applied]))
+            self.pub_joints.publish(joint_state(stamp_ns, s))
         self.tick_times.append(now)
 
     def check_writers(self) -> None:
@@ -144,28 +117,11 @@ class Driver(Node):
         another publisher is in the graph, every command is refused.)"""
         infos = self.get_publishers_info_by_topic(COMMAND_TOPIC)
         self.n_writers = len(infos)
-        # a writer discovered before its node's name has arrived is named _NODE_NAME_UNKNOWN_
-        # for a moment (seen as the controller started): not yet known, neither the
-        # controller nor another node; while one is there, no command is taken
-        pending = [i for i in infos if i.node_name == "_NODE_NAME_UNKNOWN_"]
-        names = sorted(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos
-                       if i.node_name != "_NODE_NAME_UNKNOWN_")
-        mine = [n for n in names if n == self.controller_node]
-        foreign = [n for n in names if n != self.controller_node]
-        if pending and not foreign:
-            why = f"a publisher of {COMMAND_TOPIC} not identified yet"
-        elif foreign:
-            why = f"{', '.join(foreign)} publishes {COMMAND_TOPIC}"
-        elif not mine:
-            why = f"no publisher of {COMMAND_TOPIC} (the controller {self.controller_node})"
-        elif len(mine) > 1:
-            why = f"{len(mine)} publishers named {self.controller_node} on {COMMAND_TOPIC}"
-        else:
-            why = f"{self.controller_node} is the only publisher of {COMMAND_TOPIC}"
+        verdict = command_writers([(i.node_namespace, i.node_name) for i in infos],
+                                  self.controller_node, COMMAND_TOPIC)
         self.check_recorder()
         was = self.core.state_name()
-        self.core.writers(not pending and len(names) == 1 and len(mine) == 1,
-                          bool(foreign) or len(mine) > 1, why, bool(pending))
+        self.core.writers(*verdict)
         self.flush_notices(was)
 
     def on_command(self, data: bytes) -> None:
@@ -215,14 +171,15 @@ class Driver(Node):
 
     def on_disarm(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.core.disarm()
-        self.flush_notices("")
-        res.success, res.message = True, "disarmed"
-        return res
+        return self.answered(res, "disarmed")
 
     def on_estop(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.core.estop()
+        return self.answered(res, "e-stop: disarmed, latched until ~/arm")
+
+    def answered(self, res: Trigger.Response, message: str) -> Trigger.Response:
         self.flush_notices("")
-        res.success, res.message = True, "e-stop: disarmed, latched until ~/arm"
+        res.success, res.message = True, message
         return res
 
     def on_exit(self) -> None:
@@ -230,30 +187,13 @@ class Driver(Node):
         self.core.device.close()
 
     def publish_info(self) -> None:
-        c = self.core.config
-        d = {**self.params.as_dict(), **{f.name: float(getattr(c, f.name))
-                                         for f in fields(DriverConfig)}}
-        self.pub_info.publish(PlantInfo(
-            header=rc.header(time.time()), plant=PlantInfo.HARDWARE, node_name=self.get_name(),
-            control_rate=c.control_rate, timing_mode="realtime", parameter_names=list(d),
-            parameter_values=list(d.values())))
+        self.pub_info.publish(plant_info(self.params, self.core.config, self.get_name()))
 
     def publish_diagnostics(self) -> None:
         now = time.monotonic()
         self.tick_times = [t for t in self.tick_times if now - t <= 1.0]
-        values = {**self.core.report(now), "port": self.port,
-                  "control_rate_hz": str(len(self.tick_times)),
-                  **{k: v for k, v in self.gate.stats().items()
-                     if k.startswith(("latency", "commands"))}}
-        state = values["state"]
-        level = {"armed": DiagnosticStatus.OK, "disarmed": DiagnosticStatus.WARN}.get(
-            state, DiagnosticStatus.ERROR)
-        status = DiagnosticStatus(
-            level=level, name="hopper/driver", hardware_id=self.port,
-            message=f"{state}, {values['control_rate_hz']} Hz, device errors: "
-                    f"{values['device_errors']}",
-            values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        self.pub_diag.publish(DiagnosticArray(header=rc.header(time.time()), status=[status]))
+        self.pub_diag.publish(driver_report(self.core.report(now), self.port,
+                                            len(self.tick_times), self.gate.stats()))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -453,3 +453,26 @@ def test_torques_are_timed_by_their_echoes_in_the_order_written():
     drv.settle_writes()
     assert [tau for _, tau in drv.sent[4:]] == [0.7, 0.0]
     assert drv.sent[4][0] == b4 + 20 and drv.sent[5][0] >= drv.sent[4][0]
+
+
+def test_the_command_topics_publishers_arm_only_the_configured_controller_alone():
+    from hopper_hw.driver_core import UNKNOWN_NODE, command_writers
+
+    topic = "/hopper/torque_command"
+    assert command_writers([("/", "controller")], "/controller", topic) == (
+        True, False, "/controller is the only publisher of /hopper/torque_command", False)
+    sole, foreign, why, pending = command_writers([], "/controller", topic)
+    assert (sole, foreign, pending) == (False, False, False) and "no publisher" in why
+    # another node beside it, or a second node of the same name: foreign, never sole
+    sole, foreign, why, _ = command_writers([("/", "controller"), ("/lab", "teleop")],
+                                            "/controller", topic)
+    assert (sole, foreign) == (False, True) and why.startswith("/lab/teleop publishes")
+    sole, foreign, why, _ = command_writers([("/", "controller")] * 2, "/controller", topic)
+    assert (sole, foreign) == (False, True) and "2 publishers named /controller" in why
+    # a writer whose node is not known yet holds the commands back, but is no intruder
+    sole, foreign, why, pending = command_writers([("/", "controller"), ("/", UNKNOWN_NODE)],
+                                                  "/controller", topic)
+    assert (sole, foreign, pending) == (False, False, True) and "not identified" in why
+    # the namespace counts: /ns/controller is not /controller
+    sole, foreign, _, _ = command_writers([("/ns", "controller")], "/controller", topic)
+    assert (sole, foreign) == (False, True)

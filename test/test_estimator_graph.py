@@ -6,7 +6,7 @@ every sample): a lockstep run gives the streams of separate processes bit for bi
 fall behind the composed graph."""
 
 import numpy as np
-from graph_harness import run_cli
+from graph_harness import Graph, run_cli
 
 from hopper_msgs.msg import PhaseEvent
 
@@ -66,3 +66,17 @@ def test_estimator_meets_its_targets_against_truth_over_20_s(tmp_path):
     for kind in (PhaseEvent.BOTTOM, PhaseEvent.APEX):
         hops = [e.hop for e in events if e.event == kind]
         assert len(hops) == len(set(hops))
+
+
+def test_an_estimator_parameter_out_of_its_declared_range_names_itself(tmp_path):
+    """A value outside a parameter's declared range (ros2 param describe shows it) stops the
+    node at start-up with the parameter and its range, exit code 2, as the nodes' own checks."""
+    g = Graph(tmp_path)
+    try:
+        proc = g.start("hopper_control", "estimator", "-p", "min_dwell:=2.0", expect=2)
+        assert proc.popen.wait(timeout=60) == 2
+        assert "bad parameter: min_dwell: allowed range is [0, 1]" in proc.stderr(), \
+            proc.stderr()
+        assert "Traceback" not in proc.stderr()
+    finally:
+        g.close()

@@ -4,7 +4,7 @@ from pathlib import Path
 
 from hopper_bag.layout import PHASE, PLOTS, layout_json
 from hopper_bag.msgdef import msg_class
-from hopper_bag.recorder_node import DEFAULT_TOPICS
+from hopper_bag.recording import DEFAULT_TOPICS
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -433,3 +433,26 @@ def test_a_recorder_that_falls_behind_counts_what_it_lost_and_where(tmp_path):
     assert f"lost {len(missing)} messages of /hopper/sensors" in run.lacks()
     assert "fell behind" in rec.stderr() and "the bag lacks messages" in rec.stderr(), \
         rec.stderr()
+
+
+def test_a_recorder_refuses_a_bad_parameter_by_name_and_writes_nothing(tmp_path):
+    bag = tmp_path / "bag"
+    g = Graph(tmp_path)
+    try:
+        cases = {"output: a new bag directory is required": [],
+                 "topics: unknown ['/nope']; allowed: /hopper/sensors": [
+                     "-p", f"output:={bag}", "-p", "topics:=['/nope']"],
+                 "history_depth = 5: allowed range is [10, 1000000]": [
+                     "-p", f"output:={bag}", "-p", "history_depth:=5"],
+                 "drain_limit: allowed range is [0, 120]": [
+                     "-p", f"output:={bag}", "-p", "drain_limit:=121.0"],
+                 "drain_limit: a float is required": [
+                     "-p", f"output:={bag}", "-p", "drain_limit:=soon"]}
+        procs = {why: g.start("hopper_bag", "recorder", *args, expect=2)
+                 for why, args in cases.items()}
+        for why, proc in procs.items():
+            assert proc.popen.wait(timeout=60) == 2
+            assert f"bad parameter: {why}" in proc.stderr(), proc.stderr()
+    finally:
+        g.close()
+    assert not bag.exists()  # refused before the bag was begun

@@ -14,12 +14,12 @@ from rclpy.serialization import deserialize_message
 from hopper_bag.drain import behind, drain
 from hopper_bag.losses import KEY, UNFINISHED, Losses
 from hopper_bag.msgdef import msg_class
+from hopper_bag.recording import CHAIN, DEFAULT_TOPICS, LATCHED, declare_recording
 from hopper_bag.writer import BagWriter, qos_dict
 from hopper_msgs.msg import LegSensors
 from hopper_runtime.node import (
     RECORDER_READY,
     RECORDER_READY_QOS,
-    declare,
     declare_lease,
     fail,
     spin,
@@ -27,22 +27,6 @@ from hopper_runtime.node import (
     watch_qos,
 )
 
-DEFAULT_TOPICS = [
-    ("/hopper/sensors", "hopper_msgs/msg/LegSensors"),
-    ("/hopper/torque_command", "hopper_msgs/msg/TorqueCommand"),
-    ("/hopper/state", "hopper_msgs/msg/HopperState"),
-    ("/hopper/events", "hopper_msgs/msg/PhaseEvent"),
-    ("/hopper/hop_summary", "hopper_msgs/msg/HopSummary"),
-    ("/hopper/sim/truth", "hopper_msgs/msg/HopperState"),
-    ("/hopper/plant_info", "hopper_msgs/msg/PlantInfo"),
-    ("/hopper/markers", "visualization_msgs/msg/MarkerArray"),
-    ("/hopper/applied_torque", "hopper_msgs/msg/AppliedTorque"),
-    ("/joint_states", "sensor_msgs/msg/JointState"),
-    ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
-    ("/clock", "rosgraph_msgs/msg/Clock"),
-]
-LATCHED = {"/hopper/plant_info", "/hopper/hop_summary"}
-CHAIN = ("/hopper/sensors", "/hopper/state", "/hopper/torque_command")
 PROGRESS_EVERY = 20  # sensor samples between progress reports (see hopper_sim.recorder_pace)
 LOST_EVERY = 5.0  # s: lost messages are said at most this often while recording
 
@@ -50,28 +34,11 @@ LOST_EVERY = 5.0  # s: lost messages are said at most this often while recording
 class Recorder(Node):
     def __init__(self, **options) -> None:
         super().__init__("recorder", **options)
-        out = self.declare_parameter("output", "").value
-        topics = self.declare_parameter("topics", [t for t, _ in DEFAULT_TOPICS]).value
+        try:
+            out, topics, self.drain_limit, depth = declare_recording(self)
+        except ValueError as exc:
+            fail(self, exc)
         known = dict(DEFAULT_TOPICS)
-        self.drain_limit = declare(self, "drain_limit", 10.0, "stopping: wait up to this long "
-                                   "[s] for the chain's streams to answer the newest sample "
-                                   "(0-120)", 0.0, 120.0)
-        if not 0.0 <= self.drain_limit <= 120.0:
-            fail(self, ValueError(f"drain_limit = {self.drain_limit}: allowed range is "
-                                  "[0, 120] s"))
-        unknown = [t for t in topics if t not in known]
-        if not out or unknown:
-            self.get_logger().fatal(
-                "parameter output (a new bag directory) is required" if not out else
-                f"topics: unknown {unknown}; allowed: {', '.join(known)}")
-            raise SystemExit(2)
-        # messages of a topic received and not yet taken: beyond, the oldest are lost (counted
-        # from the writers' sequence numbers, said in the log and kept in the bag)
-        depth = declare(self, "history_depth", 10_000, "messages of a topic held for a "
-                        "recorder that falls behind (10-1000000; 10,000: 10 s of a 1 kHz "
-                        "stream)")
-        if not isinstance(depth, int) or not 10 <= depth <= 1_000_000:
-            fail(self, ValueError(f"history_depth = {depth}: allowed range is [10, 1000000]"))
         self.bag = BagWriter(out)
         self.losses = Losses()
         self.told_lost = 0.0  # monotonic time of the last warning of lost messages

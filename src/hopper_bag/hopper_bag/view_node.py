@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_bag.msgdef import message_definition, msg_class
-from hopper_bag.recorder_node import DEFAULT_TOPICS, LATCHED
+from hopper_bag.recording import DEFAULT_TOPICS, LATCHED
 from hopper_runtime.node import declare, spin
 
 DEFAULT_VIEW_TOPICS = [t for t, _ in DEFAULT_TOPICS if t != "/clock"]

@@ -12,6 +12,7 @@ import signal
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.duration import Duration
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.qos import DurabilityPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_runtime.sched import cpu_text, fifo_process, parse_cpus, pin_process
@@ -92,10 +93,21 @@ def take_one(sub, with_info: bool = False):
 
 def declare(node, name: str, default, description: str, lo: float | None = None,
             hi: float | None = None, read_only: bool = True):
+    """A parameter declared with its description (and, with ``lo`` and ``hi``, its range, which
+    ``ros2 param describe`` shows and rclpy holds every value to). A start-up value out of the
+    range, or of another type, raises ValueError naming the parameter and what it allows, as
+    the nodes' own checks do (rclpy's own exceptions left a traceback and exit code 1)."""
     desc = ParameterDescriptor(description=description, read_only=read_only)
     if lo is not None and hi is not None:
         desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-    return node.declare_parameter(name, default, desc).value
+    try:
+        return node.declare_parameter(name, default, desc).value
+    except InvalidParameterValueException as exc:
+        allowed = f"allowed range is [{lo:g}, {hi:g}]" if lo is not None and hi is not None \
+            else "refused"
+        raise ValueError(f"{name}: {allowed} ({exc})") from None
+    except InvalidParameterTypeException as exc:
+        raise ValueError(f"{name}: a {type(default).__name__} is required ({exc})") from None
 
 
 class FirstAnswerHold:

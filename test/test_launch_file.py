@@ -76,6 +76,7 @@ def test_overrides_file_has_no_yaml_aliases(tmp_path):
                                     "controller": {"ros__parameters": shared}}
 
 
+@pytest.mark.ros2_tools
 def test_the_launch_file_gives_every_node_its_whole_exit_before_sigterm():
     """launch's default 5 s from SIGINT to SIGTERM is shorter than a node's stopping work and
     exit limits; every node of the launch description (separate and composed) waits as long

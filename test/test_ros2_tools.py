@@ -20,6 +20,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_msgs.msg import HopSummary, LegSensors
 
+pytestmark = pytest.mark.ros2_tools
+
 
 @pytest.fixture(autouse=True, scope="module")
 def _the_tools():

@@ -88,7 +88,7 @@ if [ "$(cat install/.hopper-src 2>/dev/null)" != "$src_hash" ]; then
   trap - EXIT INT TERM
   # byte-compiled once here: where PYTHONDONTWRITEBYTECODE is set (it is on these machines)
   # nothing writes them, and every node's start compiled the installed modules again (the
-  # plant's, the controller's and the recorder's imports: 0.65-0.70 s of CPU against 0.83-0.93)
+  # plant's, the controller's and the recorder's imports: 0.65-0.70 s of user CPU against 0.72-0.81)
   .venv/bin/python -m compileall -q install >log/compileall.txt 2>&1 \
     || { tail -n 20 log/compileall.txt >&2; log "byte-compiling install/ failed"; exit 1; }
   echo "$src_hash" > install/.hopper-src

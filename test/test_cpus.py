@@ -208,9 +208,9 @@ import ctypes, os, sys, threading, time
 import numpy as np
 from hopper_runtime.sched import fifo_process
 
-fifo_process(5, lambda text: print("said:", text, flush=True))
 n, rest = int(sys.argv[1]), float(sys.argv[2])
-data = np.random.default_rng(0).random(n)
+data = np.random.default_rng(0).random(n)  # before: only the spinner's work is at SCHED_FIFO
+fifo_process(5, lambda text: print("said:", text, flush=True))
 
 def spinner():  # sorts (in C, without the interpreter's lock: no wait for it), rests, again
     ctypes.CDLL(None).prctl(15, b"spinner", 0, 0, 0)  # PR_SET_NAME: the name /proc gives

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import signal
+from typing import NoReturn
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.duration import Duration
@@ -324,7 +325,7 @@ def spin_nodes(factories: list, args: list[str] | None = None) -> None:
         _leave(nodes, rclpy)
 
 
-def fail(node, exc: Exception) -> None:
+def fail(node, exc: Exception) -> NoReturn:
     """Refuse a bad parameter: log it, destroy the half-made node (left to the interpreter's
     exit, its handles would go after the context's shutdown: a controller refusing its
     parameter once hung there, in native code, until killed 60 s later), exit 2."""

@@ -209,7 +209,7 @@ import numpy as np
 from hopper_runtime.sched import fifo_process
 
 n, rest = int(sys.argv[1]), float(sys.argv[2])
-data = np.random.default_rng(0).random(n)  # before: only the spinner's work is at SCHED_FIFO
+data = np.random.default_rng(0).random(n)  # drawn first: at SCHED_FIFO runs the spinner only
 fifo_process(5, lambda text: print("said:", text, flush=True))
 
 def spinner():  # sorts (in C, without the interpreter's lock: no wait for it), rests, again

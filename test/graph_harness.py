@@ -6,7 +6,9 @@ Executables are resolved exactly as ``ros2 run`` resolves them:
 
 from __future__ import annotations
 
+import fcntl
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -27,8 +29,8 @@ from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, kill_with_stacks
 use_profile()
 
 # A test whose graph runs on wall-clock time (the hardware driver against its emulated board,
-# the realtime plant). ``./hopper test`` runs the others on pytest-xdist, then these in one
-# process with nothing of the suite beside them: two realtime chains at once made a swap
+# the realtime plant). ``./hopper test`` runs these in one process with no other test beside
+# them, then the others on pytest-xdist: two realtime chains at once made a swap
 # run's hopping collapse (late torques), and a lockstep graph beside one starves it too.
 REALTIME = pytest.mark.realtime
 
@@ -36,6 +38,28 @@ REALTIME = pytest.mark.realtime
 # tests, this file receives the install's exit code when it ends (its log beside it).
 TOOLS_PENDING = "HOPPER_ROS2_TOOLS_PENDING"
 TOOLS_WAIT = 1200.0  # s: the install takes one to two minutes of one core
+
+
+def made_once(tmp_path_factory: pytest.TempPathFactory, name: str,
+              make: Callable[[Path], object]) -> Path:
+    """A directory ``name`` that ``make(directory)`` fills once for the whole test run: on
+    xdist, under the run's own temporary root that its workers share, so that a module's
+    recording is made by the first worker that needs it and read by the others (worksteal
+    spreads a module's tests over the workers, and each had made the module-scoped recording
+    again: a 4 s graph run of 15-20 s of CPU). The others wait on a lock for it. A ``make``
+    that fails leaves nothing made, and the next worker that asks tries again."""
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    out = root / name
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, or its process dies
+        made = root / f"{name}.made"
+        if not made.exists():
+            shutil.rmtree(out, ignore_errors=True)
+            out.mkdir()
+            make(out)
+            made.touch()
+    return out
 
 
 def ros2_tools() -> bool:

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
-from graph_harness import Graph, unique_domain
+from graph_harness import Graph, made_once, unique_domain
 
 DURATION, SEED = 8.0, 3
 
@@ -94,7 +94,9 @@ def _streams(bag: Path) -> dict[str, list[tuple]]:
 @pytest.fixture(scope="module")
 def quiet(tmp_path_factory):
     """The reference: separate processes on a quiet machine."""
-    streams = _streams(_record(tmp_path_factory.mktemp("lockstep"), "quiet"))
+    # made once for the run (the tests only read it)
+    streams = _streams(made_once(tmp_path_factory, "lockstep", lambda d: _record(d, "quiet"))
+                       / "quiet")
     n = int(round(DURATION * 1000))
     for topic, rows in streams.items():  # one message per sample from the drop to the end
         assert n - 2 <= len(rows) <= n, (topic, len(rows))

@@ -6,7 +6,7 @@ import signal
 import numpy as np
 import pytest
 import yaml
-from graph_harness import Graph
+from graph_harness import Graph, made_once
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from hopper_msgs.msg import HopperState
@@ -38,18 +38,21 @@ def _record(tmp_path, seconds: float, kill_recorder: bool = False):
     return g, rec, bag
 
 
-@pytest.fixture(scope="module")
-def recorded_bag(tmp_path_factory):
-    """A 4 s run through the real graph, recorded, the recorder stopped with SIGTERM."""
-    tmp = tmp_path_factory.mktemp("rec")
-    g, rec, bag = _record(tmp, 4)
+def _record_and_stop(tmp) -> None:
+    g, rec, _ = _record(tmp, 4)
     try:
         rec.popen.send_signal(signal.SIGTERM)
         rec.popen.wait(timeout=20)
         assert rec.popen.returncode == 0, rec.stderr()
     finally:
         g.close()
-    return bag
+
+
+@pytest.fixture(scope="module")
+def recorded_bag(tmp_path_factory):
+    """A 4 s run through the real graph, recorded, the recorder stopped with SIGTERM (once for
+    the run: the tests only read it)."""
+    return made_once(tmp_path_factory, "recorded", _record_and_stop) / "run1"
 
 
 def test_recorded_bag_reads_back_with_rosbags_complete(recorded_bag):

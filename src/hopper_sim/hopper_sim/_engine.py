@@ -249,6 +249,14 @@ def grow_stores(stores, n: int) -> None:
 
 
 @njit(cache=True)
+def store_at(stores, i: int):
+    """The store ``stores[i]`` (its arrays, not copies) for a look from Python: the typed
+    list's own ``__getitem__`` called from Python is compiled anew in every process (about 5 s
+    for the store's tuple), this function once, into numba's cache."""
+    return stores[i]
+
+
+@njit(cache=True)
 def empty_stores(stores, n: int) -> None:
     """Mark the first n stores of ``stores`` empty: no mode built, none counted."""
     for i in range(n):

@@ -295,7 +295,9 @@ def warm_up() -> None:
     prm = HopperParams()
     sample_batch([prm], [TorqueLaw.held()], [State(0.7, 0.0, prm.p_min, 0.0)],
                  np.array([[0.001, 0.002]]), np.array([[0.5, 0.4]]), reselect=True)
-    kb.grow_stores(kb.new_stores(1), 2)  # a cache that needs more stores than it made
+    stores = kb.new_stores(1)
+    kb.grow_stores(stores, 2)  # a cache that needs more stores than it made
+    kb.store_at(stores, 1)
 
 
 __all__ = ["BatchResult", "EVENT_NAMES", "ModeCache", "param_vector", "sample_batch",

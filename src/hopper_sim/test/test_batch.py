@@ -188,7 +188,7 @@ def test_grid_tables_grown_as_runs_reach_them_are_the_powers_and_sums_they_stand
     law = TorqueLaw.paper(prm, 1.2, 80.0, 10.0, p_ref=prm.p_min)
     modes = ModeCache()
     simulate_batch([prm], [law], [State(0.7, 0.0, prm.p_min, 0.0)], 3.0, modes=modes)
-    st = modes.stores[0]
+    st = kb.store_at(modes.stores, 0)
     count = int(st[13][0])
     built, w0, _, ga, _ = st[29]
     steps = built[:count]
@@ -196,17 +196,18 @@ def test_grid_tables_grown_as_runs_reach_them_are_the_powers_and_sums_they_stand
     assert steps.min() == kb.FIRST_STEPS and steps.max() > 2 * kb.FIRST_STEPS
     assert np.all(steps <= kb.N_STEPS)
     for idx in range(count):
-        n, P, C = int(st[3][idx]), st[9][idx], st[10][idx]
-        G = st[2][idx, :n]
-        prev = np.eye(6)
-        total = np.zeros((6, 6))
-        for k in range(int(steps[idx])):
-            power = np.linalg.matrix_power(P[0], k + 1)
-            assert np.allclose(P[k], power, rtol=1e-11, atol=1e-13), (idx, k)
-            assert np.allclose(st[14][idx, k * n:(k + 1) * n], G @ P[k], rtol=1e-12, atol=1e-14)
-            assert np.allclose(st[15][idx, k * n:(k + 1) * n], ga[idx, :n] @ P[k], rtol=1e-12,
-                               atol=1e-14)
-            total = total + prev.T @ w0[idx] @ prev
-            assert np.allclose(C[k], total, rtol=1e-11, atol=1e-16), (idx, k)
-            prev = P[k]
+        n, k = int(st[3][idx]), int(steps[idx])
+        P, C, G = st[9][idx][:k], st[10][idx][:k], st[2][idx, :n]
+        power, total = np.empty((k, 6, 6)), np.empty((k, 6, 6))
+        prev, acc = np.eye(6), np.zeros((6, 6))
+        for j in range(k):  # Phi^(j+1), and the sum of the one-step forms over the first j+1
+            power[j] = np.linalg.matrix_power(P[0], j + 1)
+            acc = acc + prev.T @ w0[idx] @ prev
+            total[j], prev = acc, P[j]
+        assert np.allclose(P, power, rtol=1e-11, atol=1e-13), idx
+        rows = st[14][idx, :k * n].reshape(k, n, 6)  # the guards on each step, one block a step
+        assert np.allclose(rows, G @ P, rtol=1e-12, atol=1e-14), idx
+        rates = st[15][idx, :k * n].reshape(k, n, 6)
+        assert np.allclose(rates, ga[idx, :n] @ P, rtol=1e-12, atol=1e-14), idx
+        assert np.allclose(C, total, rtol=1e-11, atol=1e-16), idx
     modes.release()

@@ -292,9 +292,14 @@ def test_lost_frames_are_lived_through(served):
         except oa.ProtocolError:
             run(drv, 0.2)
     assert drv.state_name() == "armed", drv.notices
-    samples = run(drv, 2.0, torque=lambda s: 0.0)
-    assert drv.state_name() == "armed", drv.notices
-    assert len(samples) > 400  # (about 2,000 on a quiet machine)
+    # 2,000 samples read (2 s on a quiet machine; the board's thread shares this interpreter,
+    # and on a starved host it stalled 3.1 s in 2 s), armed all along
+    samples: list = []
+    give_up = time.monotonic() + 30.0
+    while len(samples) < 2000 and time.monotonic() < give_up:
+        samples += run(drv, 0.25, torque=lambda s: 0.0)
+        assert drv.state_name() == "armed", drv.notices
+    assert len(samples) >= 2000, f"{len(samples)} samples in 30 s"
     b = srv.boards[0].counts
     assert b["frames_dropped"] > 10 and b["frames_unsent"] > 10, b  # it did lose frames
 

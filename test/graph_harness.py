@@ -29,8 +29,9 @@ from hopper_runtime.node import EXIT_GRACE, EXIT_STUCK, kill_with_stacks
 use_profile()
 
 # A test whose graph runs on wall-clock time (the hardware driver against its emulated board,
-# the realtime plant). ``./hopper test`` runs these in one process with no other test beside
-# them, then the others on pytest-xdist: two realtime chains at once made a swap
+# the realtime plant). ``./hopper test`` runs these in one process with no other graph test
+# beside them (the unit tests of the packages without ROS at nice 19 take what they leave),
+# then the others on pytest-xdist: two realtime chains at once made a swap
 # run's hopping collapse (late torques), and a lockstep graph beside one starves it too.
 REALTIME = pytest.mark.realtime
 

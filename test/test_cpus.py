@@ -182,7 +182,7 @@ def test_a_nodes_rt_priority_puts_its_threads_on_sched_fifo_but_the_dds_async_wr
         bad = g.start("hopper_control", "controller", "--params-file", str(default_config()),
                       "-p", "rt_priority:=100", expect=2)
         assert bad.popen.wait(timeout=60) == 2
-        assert "rt_priority = 100: allowed range is [0, 99]" in bad.stderr()
+        assert "rt_priority: allowed range is [0, 99]" in bad.stderr()
     finally:
         g.close()
 

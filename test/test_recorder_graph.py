@@ -378,7 +378,7 @@ def test_the_estimators_first_answer_waits_for_every_reader_it_is_told_of(tmp_pa
         # the first answer went to both readers: neither heard anything before the other
         assert second and [m.header.stamp for m in first] == [m.header.stamp for m in second]
         assert bad.popen.wait(timeout=60) == 2
-        assert "wait_for_subscribers = 17: allowed range is [0, 16]" in bad.stderr()
+        assert "wait_for_subscribers: allowed range is [0, 16]" in bad.stderr()
     finally:
         g.close()
     assert est.returncode == 0
@@ -445,7 +445,7 @@ def test_a_recorder_refuses_a_bad_parameter_by_name_and_writes_nothing(tmp_path)
         cases = {"output: a new bag directory is required": [],
                  "topics: unknown ['/nope']; allowed: /hopper/sensors": [
                      "-p", f"output:={bag}", "-p", "topics:=['/nope']"],
-                 "history_depth = 5: allowed range is [10, 1000000]": [
+                 "history_depth: allowed range is [10, 1000000]": [
                      "-p", f"output:={bag}", "-p", "history_depth:=5"],
                  "drain_limit: allowed range is [0, 120]": [
                      "-p", f"output:={bag}", "-p", "drain_limit:=121.0"],

@@ -40,7 +40,5 @@ def declare_recording(node) -> tuple[str, list[str], float, int]:
     # messages of a topic received and not yet taken: beyond, the oldest are lost (counted
     # from the writers' sequence numbers, said in the log and kept in the bag)
     depth = declare(node, "history_depth", 10_000, "messages of a topic held for a recorder "
-                    "that falls behind (10-1000000; 10,000: 10 s of a 1 kHz stream)")
-    if not isinstance(depth, int) or not 10 <= depth <= 1_000_000:
-        raise ValueError(f"history_depth = {depth}: allowed range is [10, 1000000]")
+                    "that falls behind (10,000: 10 s of a 1 kHz stream)", 10, 1_000_000)
     return out, list(topics), drain_limit, depth

@@ -11,7 +11,7 @@ import os
 import signal
 from typing import NoReturn
 
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.qos import DurabilityPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
@@ -95,20 +95,28 @@ def take_one(sub, with_info: bool = False):
 def declare(node, name: str, default, description: str, lo: float | None = None,
             hi: float | None = None, read_only: bool = True):
     """A parameter declared with its description (and, with ``lo`` and ``hi``, its range, which
-    ``ros2 param describe`` shows and rclpy holds every value to). A start-up value out of the
-    range, or of another type, raises ValueError naming the parameter and what it allows, as
-    the nodes' own checks do (rclpy's own exceptions left a traceback and exit code 1)."""
+    ``ros2 param describe`` shows and rclpy holds every value to: an integer range for an
+    integer default, rclpy checking a floating-point range on doubles only). A start-up value
+    out of the range, or of another type, raises ValueError naming the parameter and what it
+    allows, as the nodes' own checks do (rclpy's own exceptions left a traceback and exit code
+    1)."""
     desc = ParameterDescriptor(description=description, read_only=read_only)
+    integer = isinstance(default, int) and not isinstance(default, bool)
     if lo is not None and hi is not None:
-        desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+        if integer:
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        else:
+            desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi,
+                                                            step=0.0)]
     try:
         return node.declare_parameter(name, default, desc).value
     except InvalidParameterValueException as exc:
-        allowed = f"allowed range is [{lo:g}, {hi:g}]" if lo is not None and hi is not None \
-            else "refused"
+        ends = [str(int(v)) if integer else f"{v:g}" for v in (lo, hi) if v is not None]
+        allowed = f"allowed range is [{', '.join(ends)}]" if len(ends) == 2 else "refused"
         raise ValueError(f"{name}: {allowed} ({exc})") from None
     except InvalidParameterTypeException as exc:
-        raise ValueError(f"{name}: a {type(default).__name__} is required ({exc})") from None
+        kind = "an integer" if integer else f"a {type(default).__name__}"
+        raise ValueError(f"{name}: {kind} is required ({exc})") from None
 
 
 class FirstAnswerHold:
@@ -121,10 +129,8 @@ class FirstAnswerHold:
 
     def __init__(self, node) -> None:
         n = declare(node, "wait_for_subscribers", 0, "hold the first answer until this many "
-                    "readers match the hot writer (0-16; 0: do not hold; in lockstep "
-                    "./hopper run --record sets 2, the next node and the recorder)")
-        if not isinstance(n, int) or not 0 <= n <= 16:
-            fail(node, ValueError(f"wait_for_subscribers = {n}: allowed range is [0, 16]"))
+                    "readers match the hot writer (0: do not hold; in lockstep ./hopper run "
+                    "--record sets 2, the next node and the recorder)", 0, 16)
         self.readers = n  # still to wait for; 0 once the first answer went out
 
     def holds(self, writer) -> bool:
@@ -164,10 +170,11 @@ def apply_rt_priority(node, apply: bool = True) -> bool:
     loop is not put behind the machine's other work; a thread that spins there puts the
     process back on the normal scheduler, said in the log (:func:`fifo_process`). Refused (no
     permission, no real-time scheduling): said in the log, and the node runs on as it is."""
-    prio = declare(node, "rt_priority", 0, "SCHED_FIFO priority of this node's process "
-                   "(1-99; 0 = the normal scheduler)")
-    if not 0 <= prio <= 99:
-        fail(node, ValueError(f"rt_priority = {prio}: allowed range is [0, 99]"))
+    try:
+        prio = declare(node, "rt_priority", 0, "SCHED_FIFO priority of this node's process "
+                       "(0 = the normal scheduler)", 0, 99)
+    except ValueError as exc:
+        fail(node, exc)
     if prio == 0 or not apply:
         return False
     try:

@@ -105,6 +105,14 @@ def test_bad_parameter_names_itself_at_start_up(tmp_path):
         p2 = g.start("hopper_sim", "plant", "-p", "m_b:=-1.0", expect=2)
         p2.popen.wait(timeout=30)
         assert p2.popen.returncode == 2 and "m_b = -1.0: allowed range is (0, inf)" in p2.stderr()
+        # the plant's own parameters, refused by rclpy against their declared ranges and types
+        for arg, why in (("control_rate:=5.0", "control_rate: allowed range is [10, 10000]"),
+                         ("wait_for_subscribers:=abc", "wait_for_subscribers: an integer is "
+                          "required")):
+            p3 = g.start("hopper_sim", "plant", "-p", arg, expect=2)
+            p3.popen.wait(timeout=30)
+            assert p3.popen.returncode == 2, p3.stderr()
+            assert f"bad parameter: {why}" in p3.stderr() and "Traceback" not in p3.stderr()
     finally:
         g.close()
 

@@ -93,3 +93,13 @@ def test_a_foxglove_client_subscribes_and_decodes_the_contract_and_the_markers(g
     graph.spin_until(lambda: _subscribers(graph, "/hopper/sensors") == 0, 10)
     assert _subscribers(graph, "/hopper/sensors") == 0, "the view kept listening"
     assert graph.stop(view) == 0, view.stderr()
+
+
+def test_a_view_refuses_a_bad_parameter_by_name(graph):
+    for args, why in ((["-p", "port:=70000"], "port: allowed range is [0, 65535]"),
+                      (["-p", "port:=any"], "port: an integer is required"),
+                      (["-p", "topics:=['/nope']"], "topics: unknown ['/nope']; allowed: ")):
+        bad = graph.start("hopper_bag", "view", *args, expect=2)
+        assert bad.popen.wait(timeout=60) == 2, bad.stderr()
+        assert f"bad parameter: {why}" in bad.stderr() and "Traceback" not in bad.stderr(), \
+            bad.stderr()

@@ -21,7 +21,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from hopper_bag.msgdef import message_definition, msg_class
 from hopper_bag.recording import DEFAULT_TOPICS, LATCHED
-from hopper_runtime.node import declare, spin
+from hopper_runtime.node import declare, fail, spin
 
 DEFAULT_VIEW_TOPICS = [t for t, _ in DEFAULT_TOPICS if t != "/clock"]
 
@@ -29,16 +29,18 @@ DEFAULT_VIEW_TOPICS = [t for t, _ in DEFAULT_TOPICS if t != "/clock"]
 class View(Node):
     def __init__(self, **options) -> None:
         super().__init__("view", **options)
-        port = declare(self, "port", 8765, "WebSocket port of the Foxglove server (0: any free)")
-        host = declare(self, "host", "127.0.0.1", "address the server listens on "
-                       "(0.0.0.0: every interface)")
-        topics = declare(self, "topics", DEFAULT_VIEW_TOPICS, "topics offered to viewers")
         known = dict(DEFAULT_TOPICS)
-        unknown = [t for t in topics if t not in known]
-        if unknown or not 0 <= port <= 65535:
-            self.get_logger().fatal(f"topics: unknown {unknown}; allowed: {', '.join(known)}"
-                                    if unknown else f"port = {port}: allowed 0 to 65535")
-            raise SystemExit(2)
+        try:
+            port = declare(self, "port", 8765, "WebSocket port of the Foxglove server (0: any "
+                           "free)", 0, 65535)
+            host = declare(self, "host", "127.0.0.1", "address the server listens on "
+                           "(0.0.0.0: every interface)")
+            topics = declare(self, "topics", DEFAULT_VIEW_TOPICS, "topics offered to viewers")
+            unknown = [t for t in topics if t not in known]
+            if unknown:
+                raise ValueError(f"topics: unknown {unknown}; allowed: {', '.join(known)}")
+        except ValueError as exc:
+            fail(self, exc)
         self.viewers = Viewers()
         try:
             self.server = foxglove.start_server(name="hopper", host=host, port=port,

@@ -20,7 +20,6 @@ from hopper_runtime.loop import HotPublisher
 from hopper_runtime.wire import split_ns
 from hopper_sim import ros_convert
 from hopper_sim.node_params import declare_model
-from hopper_sim.params import ParameterError
 from hopper_sim.peers import Peer
 from hopper_sim.plant_core import PlantConfig, PlantCore
 
@@ -38,7 +37,7 @@ class Plant(Node):
                                  for f in fields(PlantConfig)})
             lease = rn.declare_lease(self)
             self.core = PlantCore(self.params, cfg, self, time.monotonic)
-        except ParameterError as exc:
+        except ValueError as exc:  # a model's ParameterError, or a value rn.declare refused
             rn.fail(self, exc)
         self.sample = b""  # the last sample's bytes (sent again as they are)
         self.pub_sensors = HotPublisher(self.create_publisher(hm.LegSensors, "/hopper/sensors",

@@ -134,3 +134,17 @@ def test_a_paced_lockstep_run_goes_no_faster_than_its_pace(tmp_path):
     early = max(s - stamps[0] - r for s, r in zip(stamps, received))
     assert early < 0.05, early
     assert "hop   3" in out.stdout, out.stdout
+
+
+def test_run_refuses_an_option_out_of_its_range_and_starts_nothing():
+    cases = [(["--duration", "-1"], "--duration -1.0: allowed range is (0, inf) s"),
+             (["--duration", "nan"], "--duration nan: allowed range is (0, inf) s"),
+             (["--wall-limit", "0"], "--wall-limit 0.0: allowed range is (0, inf) s"),
+             (["--pace", "2000"], "--pace 2000.0: allowed range is [0, 1000] simulated"),
+             (["--domain", "233"], "--domain 233: allowed range is [0, 232]")]
+    for args, why in cases:
+        out = subprocess.run([sys.executable, "-m", "hopper_bringup.cli", "run", *args],
+                             capture_output=True, text=True, timeout=60)
+        assert out.returncode == 2, (args, out.stdout, out.stderr)
+        assert f"hopper run: error: {why}" in out.stderr, out.stderr
+        assert "hopper run: plant" not in out.stdout  # nothing was started

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import subprocess
@@ -15,6 +16,9 @@ NODES = [("hopper_sim", "plant"), ("hopper_control", "estimator"),
          ("hopper_control", "controller")]
 PLANTS = {"sim": ("hopper_sim", "plant"), "hardware": ("hopper_hw", "driver")}
 RT_PRIORITY = 10  # SCHED_FIFO priority of a realtime graph's control chain (--cpus auto)
+# the largest ROS_DOMAIN_ID: DDS puts a domain's ports at 7400 + 250 x domain and up, past
+# 65535 above it
+MAX_DOMAIN = 232
 
 
 def placement(cpus: str = "auto", lockstep: bool = True,
@@ -188,6 +192,17 @@ def commands_for(specs: list[dict], params_file: str | Path, workdir: Path,
     return cmds
 
 
+def _option_ranges(args: argparse.Namespace) -> list[tuple[str, float, bool, str]]:
+    """(option, value, in its range, the range) of the numeric options of ``hopper run``."""
+    return [
+        ("--duration", args.duration, 0.0 < args.duration < math.inf, "(0, inf) s"),
+        ("--wall-limit", args.wall_limit, 0.0 < args.wall_limit < math.inf, "(0, inf) s"),
+        ("--pace", args.pace, 0.0 <= args.pace <= 1000.0,  # the plant's lockstep_pace range
+         "[0, 1000] simulated seconds per wall second (0: as fast as the chain answers)"),
+        ("--domain", args.domain, 0 <= args.domain <= MAX_DOMAIN, f"[0, {MAX_DOMAIN}] (a ROS "
+         "domain id)")]
+
+
 def run(args: argparse.Namespace) -> int:
     from hopper_bringup.config import default_config
 
@@ -195,9 +210,10 @@ def run(args: argparse.Namespace) -> int:
     if not cfg.exists():
         print(f"hopper run: error: no such parameter file: {cfg}", file=sys.stderr)
         return 2
-    if not 0.0 <= args.pace <= 1000.0:  # the plant's lockstep_pace range
-        print(f"hopper run: error: --pace {args.pace}: allowed range is [0, 1000] simulated "
-              "seconds per wall second (0: as fast as the chain answers)", file=sys.stderr)
+    bad = next((f"{name} {value}: allowed range is {allowed}"
+                for name, value, ok, allowed in _option_ranges(args) if not ok), None)
+    if bad:
+        print(f"hopper run: error: {bad}", file=sys.stderr)
         return 2
     from hopper_runtime.dds import RANGE_ENV, local_range, use_profile
 

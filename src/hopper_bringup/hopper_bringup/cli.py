@@ -17,6 +17,8 @@ from hopper_sim.params import HopperParams, ParameterError, load_yaml_section, p
 def _model_and_gains(args: argparse.Namespace) -> tuple[Path, HopperParams, LawConfig]:
     """Model parameters and the paper law's gains: the YAML, overridden by the flags."""
     cfg = Path(args.params) if args.params else default_config()
+    if args.params and not cfg.is_file():
+        raise ParameterError(f"--params {args.params}: no such parameter file")
     params = params_from_yaml(cfg, "plant") if cfg.exists() else HopperParams()
     ctrl = load_yaml_section(cfg, "controller") if cfg.exists() else {}
     gains = LawConfig.from_section(ctrl, taubar=args.taubar, kp=args.kp, kd=args.kd)

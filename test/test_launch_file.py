@@ -110,3 +110,21 @@ def test_the_launch_file_gives_every_node_its_whole_exit_before_sigterm():
         assert len(nodes) == (1 if compose == "true" else 3)
         for node in nodes:
             assert float(perform_substitutions(ctx, node.sigterm_timeout)) == EXIT_GRACE
+
+
+def test_a_duration_or_pace_out_of_its_range_is_refused_with_the_plants_range():
+    from dataclasses import fields
+
+    from hopper_bringup.config import default_config
+    from hopper_bringup.launcher import PACE
+    from hopper_sim.plant_core import PlantConfig
+
+    # the launcher refuses a pace before the plant would, on the plant's own range
+    plant_range = next(f.metadata["range"] for f in fields(PlantConfig)
+                       if f.name == "lockstep_pace")
+    assert PACE == plant_range
+    for bad in ({"pace": -0.5}, {"pace": PACE[1] + 1}, {"duration": -5.0},
+                {"duration": float("nan")}):
+        with pytest.raises(ValueError, match=f"^{next(iter(bad))} = .*: allowed range is "):
+            node_specs(default_config(), "paper", 1, **bad)
+    assert node_specs(default_config(), "paper", 1, duration=0.0, pace=PACE[1])  # the ends

@@ -291,6 +291,8 @@ def test_ros2_launch_composed(graph, tools):
     (["seed:=abc"], "seed:='abc': an integer"),
     (["arm:=yes"], "arm:='yes': true or false"),
     (["params:=/nonexistent.yaml"], "no such file"),
+    (["duration:=-5"], "duration = -5.0: allowed range is [0, inf) s"),
+    (["pace:=-1"], "pace = -1.0: allowed range is [0, 1000] simulated seconds per wall second"),
 ])
 def test_a_bad_launch_argument_is_refused_with_what_is_allowed(tools, args, says):
     out = tools("launch", "hopper_bringup", "hopper.launch.py", *args, timeout=60, check=False)

@@ -19,6 +19,8 @@ RT_PRIORITY = 10  # SCHED_FIFO priority of a realtime graph's control chain (--c
 # the largest ROS_DOMAIN_ID: DDS puts a domain's ports at 7400 + 250 x domain and up, past
 # 65535 above it
 MAX_DOMAIN = 232
+PACE = (0.0, 1000.0)  # the plant's lockstep_pace range (hopper_sim.plant_core)
+PACE_TEXT = "simulated seconds per wall second (0: as fast as the chain answers)"
 
 
 def placement(cpus: str = "auto", lockstep: bool = True,
@@ -106,6 +108,11 @@ def node_specs(params_file: str | Path, controller: str, seed: int,
         raise ValueError(f"controller = {controller!r}: allowed: {', '.join(LAWS)}")
     if plant not in PLANTS:
         raise ValueError(f"plant = {plant!r}: allowed: {', '.join(PLANTS)}")
+    if not 0.0 <= duration < math.inf:
+        raise ValueError(f"duration = {duration}: allowed range is [0, inf) s (0: runs on)")
+    if not PACE[0] <= pace <= PACE[1]:
+        raise ValueError(f"pace = {pace}: allowed range is [{PACE[0]:g}, {PACE[1]:g}] "
+                         f"{PACE_TEXT}")
     lockstep = runs_lockstep(params_file, plant)
     chain_cpus, _other = placement(cpus, lockstep, bool(record))
     rt = realtime_priority(cpus, lockstep)
@@ -197,8 +204,8 @@ def _option_ranges(args: argparse.Namespace) -> list[tuple[str, float, bool, str
     return [
         ("--duration", args.duration, 0.0 < args.duration < math.inf, "(0, inf) s"),
         ("--wall-limit", args.wall_limit, 0.0 < args.wall_limit < math.inf, "(0, inf) s"),
-        ("--pace", args.pace, 0.0 <= args.pace <= 1000.0,  # the plant's lockstep_pace range
-         "[0, 1000] simulated seconds per wall second (0: as fast as the chain answers)"),
+        ("--pace", args.pace, PACE[0] <= args.pace <= PACE[1],
+         f"[{PACE[0]:g}, {PACE[1]:g}] {PACE_TEXT}"),
         ("--domain", args.domain, 0 <= args.domain <= MAX_DOMAIN, f"[0, {MAX_DOMAIN}] (a ROS "
          "domain id)")]
 

@@ -1,11 +1,14 @@
 """The main job through real processes: the graph hops and the launcher reports it."""
 
 import os
+import signal
 import subprocess
 import sys
+import threading
 import warnings
 from pathlib import Path
 
+import pytest
 from graph_harness import run_cli, unique_domain
 
 from hopper_bringup.launcher import placement
@@ -148,3 +151,38 @@ def test_run_refuses_an_option_out_of_its_range_and_starts_nothing():
         assert out.returncode == 2, (args, out.stdout, out.stderr)
         assert f"hopper run: error: {why}" in out.stderr, out.stderr
         assert "hopper run: plant" not in out.stdout  # nothing was started
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signalled_run_stops_its_graph_and_says_what_it_hopped(sig):
+    """Ctrl-C (SIGINT) or SIGTERM to ./hopper run alone, mid-run: the nodes are stopped, the
+    summary printed, exit 0. rclpy's handler shuts the launcher's context down, so its next
+    spin raises ExternalShutdownException (for SIGINT it races Python's KeyboardInterrupt):
+    it had left a traceback and exit 1."""
+    from hopper_runtime.dds import local_range
+
+    domain = unique_domain()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hopper_bringup.cli", "run", "--compose", "--pace", "1",
+         "--duration", "60", "--domain", str(domain)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE=local_range()))
+    guard = threading.Timer(180, proc.kill)  # the test's own limit, wall clock
+    guard.start()
+    try:
+        lines = []
+        for line in proc.stdout:  # a few hops at real-time pace, then the signal
+            lines.append(line)
+            if line.startswith("hop   3"):
+                proc.send_signal(sig)
+                break
+        out, err = proc.communicate(timeout=120)
+    finally:
+        guard.cancel()
+        os.unlink(f"/tmp/hopper-domain-{domain}.lock")
+        if proc.poll() is None:
+            proc.kill()
+    out = "".join(lines) + out
+    assert proc.returncode == 0, (out[-2000:], err[-3000:])
+    assert "Traceback" not in err and "hopper run: interrupted" in out, err[-3000:]
+    assert "summary: " in out and "hop   3" in out

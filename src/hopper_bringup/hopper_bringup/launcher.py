@@ -289,9 +289,13 @@ def run(args: argparse.Namespace) -> int:
         else ""
     print(f"hopper run: plant {args.plant}, controller {args.controller}, {args.duration} s "
           f"({what}), domain {args.domain}{where}, config {cfg} (logs: {logdir})", flush=True)
+    from rclpy.executors import ExternalShutdownException
+
     try:
         failed = listener.watch(args, procs)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT (Ctrl-C) or SIGTERM: rclpy
+        # shuts the listener's context down, and a spin then raises rather than Python's
+        # KeyboardInterrupt (SIGINT: either may come first)
         print("\nhopper run: interrupted", flush=True)
     finally:
         codes = _stop(procs)

@@ -119,7 +119,15 @@ def test_sigkilled_recording_is_repaired(tmp_path):
     assert t and t[-1] > 3.0 - 1.2, t[-1]
     gaps = [(a, b) for a, b in zip(t, t[1:]) if abs((b - a) - 1e-3) > 1e-9]
     assert not gaps, gaps[:5]
-    assert (bag / "run1_0.mcap.damaged").exists()
+    damaged = bag / "run1_0.mcap.damaged"
+    assert damaged.exists()
+    # repaired, the bag is complete: a second repair leaves it, and the original, as they are
+    before = {f.name: f.read_bytes() for f in bag.iterdir()}
+    again = subprocess.run([sys.executable, "-m", "hopper_bringup.cli", "bag", "repair",
+                            str(bag / "run1_0.mcap")], capture_output=True, text=True,
+                           timeout=120)
+    assert again.returncode == 0 and "complete" in again.stdout, (again.stdout, again.stderr)
+    assert {f.name: f.read_bytes() for f in bag.iterdir()} == before
 
 
 def test_analyze_recomputes_hops_that_agree_with_truth(recorded_bag, tmp_path):

@@ -3,7 +3,9 @@
 The MCAP file of a killed recorder has no summary and no footer, and may end inside a chunk.
 This reads it record by record (with CRC checks) up to the first damaged or missing byte, and
 writes a complete bag again: MCAP with summary and ``metadata.yaml``. The damaged original is
-kept beside it as ``<name>.damaged``.
+kept beside it as ``<name>.damaged`` (``.damaged.1`` and on where that is taken). A bag that
+reads to its footer without damage and has its ``metadata.yaml`` is complete: it is left as it
+is.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from pathlib import Path
 
 import yaml
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Footer, Message, Schema
 from mcap.stream_reader import StreamReader
 
 from hopper_bag.writer import BagWriter
@@ -38,11 +40,12 @@ def find_mcap(bag: Path) -> Path:
 
 def read_recoverable(path: Path) -> tuple[dict[int, Schema], dict[int, Channel], list[Message],
                                           str | None]:
-    """Schemas, channels and messages up to the first damage; the reason reading stopped."""
+    """Schemas, channels and messages up to the first damage; the reason reading stopped (None
+    where the file read to its footer)."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     messages: list[Message] = []
-    stopped = None
+    stopped: str | None = "no footer: the file ends early"
     with open(path, "rb") as fh:
         try:
             for record in StreamReader(fh, validate_crcs=True).records:
@@ -52,16 +55,21 @@ def read_recoverable(path: Path) -> tuple[dict[int, Schema], dict[int, Channel],
                     channels[record.id] = record
                 elif isinstance(record, Message):
                     messages.append(record)
+                elif isinstance(record, Footer):
+                    stopped = None
         except (McapError, EOFError, ValueError, OSError) as exc:  # truncated or corrupt tail
             stopped = f"{type(exc).__name__}: {exc}"
     return schemas, channels, messages, stopped
 
 
-def repair(bag: str | Path) -> dict[str, int]:
-    """Rewrite ``bag`` from what its MCAP still holds; returns the message count per topic."""
-    bag = Path(bag)
-    src = find_mcap(bag)
+def repair(bag: str | Path) -> dict[str, int] | None:
+    """Rewrite ``bag`` from what its MCAP still holds; returns the message count per topic, or
+    None where the bag is complete (left as it is)."""
+    src = find_mcap(Path(bag))
+    bag = src.parent  # the bag's directory, also where its .mcap file was named
     schemas, channels, messages, stopped = read_recoverable(src)
+    if stopped is None and (bag / "metadata.yaml").is_file():
+        return None
     if not channels:
         raise BagError(f"{src}: no channel could be read ({stopped})")
     tmp = Path(tempfile.mkdtemp(prefix="hopper-repair-")) / bag.name
@@ -72,7 +80,12 @@ def repair(bag: str | Path) -> dict[str, int]:
     for m in messages:
         out.write(channels[m.channel_id].topic, m.data, m.log_time, m.publish_time)
     out.close()
-    src.rename(src.with_name(src.name + ".damaged"))
+    kept = src.with_name(src.name + ".damaged")
+    n = 0
+    while kept.exists():  # an earlier repair's original is kept too
+        n += 1
+        kept = src.with_name(f"{src.name}.damaged.{n}")
+    src.rename(kept)
     (bag / "metadata.yaml").unlink(missing_ok=True)
     for f in tmp.iterdir():
         shutil.move(str(f), bag / f.name)

@@ -111,6 +111,10 @@ def _bag(args: argparse.Namespace) -> int:
     except (BagError, FileNotFoundError) as exc:
         print(f"hopper bag repair: error: {exc}", file=sys.stderr)
         return 2
+    if counts is None:
+        print(f"hopper bag repair: {args.bag}: complete (it reads to its end, and its "
+              "metadata.yaml is there): left as it is")
+        return 0
     total = sum(counts.values())
     print(f"hopper bag repair: {args.bag}: {total} messages recovered")
     for topic, n in counts.items():

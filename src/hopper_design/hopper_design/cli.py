@@ -51,6 +51,7 @@ def _sweep(args: argparse.Namespace, default_config) -> int:
     from hopper_sim.params import load_yaml_section, params_from_yaml
 
     cfg = Path(args.params) if args.params else default_config()
+    points = None
     try:
         axes = [parse_axis(a) for a in args.grid]
         points = grid(axes)
@@ -67,6 +68,18 @@ def _sweep(args: argparse.Namespace, default_config) -> int:
     except (SweepError, ValueError, FileNotFoundError, OSError) as exc:
         print(f"hopper sweep: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: what is written stays, and the next run resumes there
+        csv_path = Path(args.out) / "sweep.csv"
+        try:  # whole lines, less the header (a torn last line is dropped on resume)
+            with open(csv_path, "rb") as fh:
+                lines = sum(block.count(b"\n") for block in iter(lambda: fh.read(1 << 20), b""))
+            done = max(lines - 1, 0)
+        except OSError:
+            done = 0
+        total = f" of the {len(points)}" if points is not None else ""
+        print(f"\nhopper sweep: interrupted; {csv_path} holds {done}{total} points: the same "
+              "command computes the rest", file=sys.stderr)
+        return 130
     print(f"hopper sweep: {len(points)} points ({res.computed} computed now, "
           f"{res.rows - res.computed} from an earlier run in {out}), {args.duration} s each")
     print(f"stable cycles: {res.stable} of {res.rows}; settled runs: {res.settled}")

@@ -172,3 +172,38 @@ def test_the_batched_return_time_is_the_single_search_tick_for_tick():
     assert single[0] == 0.0 and math.isinf(single[-1]) and single[4] > 2.5
     assert all(FIRST_LOOK - HOLD < t < FIRST_LOOK for t in single[5:7])
     assert batch.tolist() == single
+
+
+def test_an_interrupted_sweep_says_where_it_stopped_and_the_next_run_resumes(tmp_path):
+    """Ctrl-C mid-sweep: no traceback, exit 130, the finished points stay in the CSV and the
+    same command computes only the others."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "sw"
+    args = ["sweep", "--grid", "taubar=0.9:1.6:60", "--grid", "kp=40:160:60", "--duration", "4",
+            "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, "-m", "hopper_bringup.cli", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        csv = out / "sweep.csv"
+        end = time.monotonic() + 240  # wall clock: the first chunks, on however slow a host
+        while time.monotonic() < end and proc.poll() is None:
+            if csv.exists() and csv.read_text().count("\n") > 64:
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _stdout, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err and "hopper sweep: interrupted; " in err, err[-2000:]
+    done = int(err.split(" holds ")[1].split(" of the 3600 points")[0])
+    assert 64 <= done < 3600
+    again = _cli(*args)
+    assert again.returncode == 0, again.stderr
+    assert f"3600 points ({3600 - done} computed now, {done} from an earlier run" in \
+        again.stdout, again.stdout

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
+import signal
 import sys
 from pathlib import Path
 
@@ -228,6 +230,13 @@ def main(argv: list[str] | None = None) -> int:
     except (ParameterError, ModelError, FileNotFoundError) as exc:
         print(f"hopper {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C (run and sweep say more, and return themselves)
+        print(f"\nhopper {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # the reader went away (./hopper simulate | head): nothing more
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's exit flushes stdout again
+        return 128 + signal.SIGPIPE  # as a shell reports a command that SIGPIPE ended
 
 
 if __name__ == "__main__":

@@ -156,9 +156,9 @@ def test_run_refuses_an_option_out_of_its_range_and_starts_nothing():
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signalled_run_stops_its_graph_and_says_what_it_hopped(sig):
     """Ctrl-C (SIGINT) or SIGTERM to ./hopper run alone, mid-run: the nodes are stopped, the
-    summary printed, exit 0. rclpy's handler shuts the launcher's context down, so its next
-    spin raises ExternalShutdownException (for SIGINT it races Python's KeyboardInterrupt):
-    it had left a traceback and exit 1."""
+    summary printed, exit 0. Where rclpy's own handler took the signal, it shut the launcher's
+    context down under the spin, which raised ExternalShutdownException or, caught between two
+    calls, an RCLError: a traceback and exit 1 (under load, about one SIGTERM in two)."""
     from hopper_runtime.dds import local_range
 
     domain = unique_domain()

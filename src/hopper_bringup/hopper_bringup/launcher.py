@@ -199,6 +199,10 @@ def commands_for(specs: list[dict], params_file: str | Path, workdir: Path,
     return cmds
 
 
+def _interrupt(_signum, _frame) -> None:
+    raise KeyboardInterrupt
+
+
 def _option_ranges(args: argparse.Namespace) -> list[tuple[str, float, bool, str]]:
     """(option, value, in its range, the range) of the numeric options of ``hopper run``."""
     return [
@@ -248,6 +252,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"hopper run: error: {exc}", file=sys.stderr)
         return 2
+    signal.signal(signal.SIGTERM, _interrupt)  # stopped as by Ctrl-C: the nodes, the summary
     listener = _Listener(env, rows, l0)  # listening before the graph starts: no hop is missed
     record = Path(args.record).resolve() if args.record else None
     if record is not None and record.exists():
@@ -289,13 +294,9 @@ def run(args: argparse.Namespace) -> int:
         else ""
     print(f"hopper run: plant {args.plant}, controller {args.controller}, {args.duration} s "
           f"({what}), domain {args.domain}{where}, config {cfg} (logs: {logdir})", flush=True)
-    from rclpy.executors import ExternalShutdownException
-
     try:
         failed = listener.watch(args, procs)
-    except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT (Ctrl-C) or SIGTERM: rclpy
-        # shuts the listener's context down, and a spin then raises rather than Python's
-        # KeyboardInterrupt (SIGINT: either may come first)
+    except KeyboardInterrupt:  # SIGINT (Ctrl-C), or SIGTERM (_interrupt)
         print("\nhopper run: interrupted", flush=True)
     finally:
         codes = _stop(procs)
@@ -353,11 +354,15 @@ class _Listener:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
 
         from hopper_msgs.msg import HopSummary
 
         self.rclpy = rclpy
-        rclpy.init()
+        # the launcher takes SIGINT and SIGTERM itself (run: KeyboardInterrupt): rclpy's own
+        # handler shut this context down from the signal, and the spin under way then raised
+        # ExternalShutdownException or, caught between two calls, an RCLError
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("hopper_run")
         self.now = 0.0
         self.rows = rows

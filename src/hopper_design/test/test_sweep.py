@@ -174,22 +174,23 @@ def test_the_batched_return_time_is_the_single_search_tick_for_tick():
     assert batch.tolist() == single
 
 
-def test_an_interrupted_sweep_says_where_it_stopped_and_the_next_run_resumes(tmp_path):
-    """Ctrl-C mid-sweep: no traceback, exit 130, the finished points stay in the CSV and the
-    same command computes only the others."""
+def test_an_interrupted_sweep_says_how_many_points_it_holds(tmp_path):
+    """Ctrl-C mid-sweep: no traceback, exit 130, and the count said is the CSV's complete rows
+    (the next run resumes from them: test_an_interrupted_sweep_resumes_without_recomputing). 90,000
+    points take minutes: the signal comes long before the end, however slow the host."""
     import signal
     import subprocess
     import sys
     import time
 
     out = tmp_path / "sw"
-    args = ["sweep", "--grid", "taubar=0.9:1.6:60", "--grid", "kp=40:160:60", "--duration", "4",
-            "--out", str(out)]
-    proc = subprocess.Popen([sys.executable, "-m", "hopper_bringup.cli", *args],
+    proc = subprocess.Popen([sys.executable, "-m", "hopper_bringup.cli", "sweep", "--grid",
+                             "taubar=0.9:1.6:300", "--grid", "kp=40:160:300", "--duration", "4",
+                             "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         csv = out / "sweep.csv"
-        end = time.monotonic() + 240  # wall clock: the first chunks, on however slow a host
+        end = time.monotonic() + 240  # wall clock: the first chunk, on however slow a host
         while time.monotonic() < end and proc.poll() is None:
             if csv.exists() and csv.read_text().count("\n") > 64:
                 break
@@ -201,9 +202,6 @@ def test_an_interrupted_sweep_says_where_it_stopped_and_the_next_run_resumes(tmp
             proc.kill()
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err and "hopper sweep: interrupted; " in err, err[-2000:]
-    done = int(err.split(" holds ")[1].split(" of the 3600 points")[0])
-    assert 64 <= done < 3600
-    again = _cli(*args)
-    assert again.returncode == 0, again.stderr
-    assert f"3600 points ({3600 - done} computed now, {done} from an earlier run" in \
-        again.stdout, again.stdout
+    done = int(err.split(" holds ")[1].split(" of the 90000 points")[0])
+    assert 64 <= done < 90_000
+    assert csv.read_bytes().count(b"\n") - 1 == done

@@ -166,7 +166,10 @@ def test_a_signalled_run_stops_its_graph_and_says_what_it_hopped(sig):
         [sys.executable, "-m", "hopper_bringup.cli", "run", "--compose", "--pace", "1",
          "--duration", "60", "--domain", str(domain)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE=local_range()))
+        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE=local_range()),
+        # SIGINT's default action, as in a terminal (a shell's background job ignores it, and a
+        # child inherits that)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     guard = threading.Timer(180, proc.kill)  # the test's own limit, wall clock
     guard.start()
     try:

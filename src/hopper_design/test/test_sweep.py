@@ -174,6 +174,15 @@ def test_the_batched_return_time_is_the_single_search_tick_for_tick():
     assert batch.tolist() == single
 
 
+def _sigint_as_in_a_terminal() -> None:
+    """In the child: SIGINT's default action, as a shell gives a command it runs in the
+    foreground (./hopper test runs these tests in the background, where the shell ignores
+    SIGINT for them, and the child would inherit that)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_an_interrupted_sweep_says_how_many_points_it_holds(tmp_path):
     """Ctrl-C mid-sweep: no traceback, exit 130, and the count said is the CSV's complete rows
     (the next run resumes from them: test_an_interrupted_sweep_resumes_without_recomputing). 90,000
@@ -187,7 +196,8 @@ def test_an_interrupted_sweep_says_how_many_points_it_holds(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "hopper_bringup.cli", "sweep", "--grid",
                              "taubar=0.9:1.6:300", "--grid", "kp=40:160:300", "--duration", "4",
                              "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_sigint_as_in_a_terminal)
     try:
         csv = out / "sweep.csv"
         end = time.monotonic() + 240  # wall clock: the first chunk, on however slow a host
